@@ -1,0 +1,1 @@
+"""Output adapters shipped with wamt; each registers under the entry-point group ``wamt.adapters``."""

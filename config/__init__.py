@@ -1,0 +1,1 @@
+"""The example rigs, installed as ``wamt.rigs`` so that ``wamt serve`` finds them by name."""

@@ -1,0 +1,21 @@
+"""The one exception hierarchy of wamt: every error a user can cause names its cause."""
+
+from __future__ import annotations
+
+__all__ = ["WamtError", "ConfigError", "AdapterError", "FrameError"]
+
+
+class WamtError(Exception):
+    """Base class of every error wamt raises on purpose."""
+
+
+class ConfigError(WamtError):
+    """A rig or adapter configuration is wrong; the message names the file, key and expectation."""
+
+
+class AdapterError(WamtError):
+    """An output adapter cannot be found, configured or started."""
+
+
+class FrameError(WamtError):
+    """Pose data from outside (a cell, a file, the network) has the wrong shape, type or range."""
