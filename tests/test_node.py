@@ -1,0 +1,127 @@
+"""When the node merges, which cells' data it uses, and that calibration and identities apply."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wamt import quaternion
+from wamt.calibration import Transform
+from wamt.errors import FrameError
+from wamt.joints import N_JOINTS, REST_OFFSETS_M, PARENTS
+from wamt.node import Node
+from wamt.pose import Frame
+
+RATE = 30.0
+PERIOD = 1.0 / RATE
+
+
+def rest_pose(at) -> np.ndarray:
+    """(joints, 3) rest-pose positions with the waist at ``at``."""
+    def place(j: int) -> np.ndarray:
+        base = np.asarray(at, float) if PARENTS[j] < 0 else place(PARENTS[j])
+        return base + REST_OFFSETS_M[j]
+
+    return np.stack([place(j) for j in range(N_JOINTS)])
+
+
+def frame(cell, t, *people, seq=1):
+    """A frame of ``cell`` at time t with one user per waist position in ``people``."""
+    if not people:
+        return Frame.empty(cell, t, seq)
+    n = len(people)
+    return Frame.from_arrays(
+        cell, t, seq, np.arange(1, n + 1),
+        np.stack([rest_pose(p) for p in people]),
+        np.tile(quaternion.IDENTITY, (n, N_JOINTS, 1)),
+        np.ones((n, N_JOINTS)),
+    )
+
+
+def node(*cells, **offsets):
+    return Node("root", {c: Transform(quaternion.IDENTITY, offsets.get(c, np.zeros(3))) for c in cells}, RATE)
+
+
+def test_merges_once_every_tracking_cell_has_delivered():
+    n = node("a", "b")
+    assert n.submit(frame("a", 0.0, (0, 1, 2)), 0.0) is None
+    assert n.submit(frame("b", 0.0, (0, 1, 2)), 0.0) is not None
+    assert n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD) is None
+    merged = n.submit(frame("b", PERIOD, (0, 1, 2)), PERIOD)
+    assert merged is not None and merged.n_users == 1
+    assert np.all(merged.weights[0] == 2.0)
+
+
+def test_empty_pose_invalidates_a_cell_so_the_merge_does_not_wait_for_it():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
+    n.submit(frame("b", 0.0), 0.0)
+    merged = n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD)
+    assert merged is not None
+    assert np.all(merged.weights[0] == 1.0)
+
+
+def test_deadline_merges_without_the_late_cell():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
+    n.submit(frame("b", 0.0, (0, 1, 2)), 0.0)
+    assert n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD) is None
+    assert n.poll(0.0 + 1.4 * PERIOD) is None
+    merged = n.poll(0.0 + 1.5 * PERIOD)
+    assert merged is not None and merged.n_users == 1
+
+
+def test_data_older_than_two_periods_is_invalid():
+    n = node("a", "b")
+    n.submit(frame("b", 0.0, (5, 1, 2)), 0.0)
+    n.poll(1.5 * PERIOD)
+    later = 2.5 * PERIOD
+    merged = n.submit(frame("a", later, (0, 1, 2)), later)
+    assert merged is not None
+    assert n.alive_cells(later) == ["a"]
+    assert merged.n_users == 1
+    assert merged.positions[0, 3, 0] == pytest.approx(0.0)
+
+
+def test_cells_are_brought_into_the_world_frame_with_their_calibration():
+    n = node("a", "b", b=np.array([2.0, 0.0, 0.0]))
+    n.submit(frame("a", 0.0, (1, 1, 2)), 0.0)
+    merged = n.submit(frame("b", 0.0, (-1, 1, 2)), 0.0)
+    assert merged.n_users == 1
+    np.testing.assert_allclose(merged.positions[0, 3], [1.0, 1.0, 2.0])
+    assert np.all(merged.weights[0] == 2.0)
+
+
+def test_two_people_seen_by_two_cells_get_two_ids_and_merge_separately():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0, (0, 1, 2), (3, 1, 2)), 0.0)
+    merged = n.submit(frame("b", 0.0, (3.02, 1, 2), (0.02, 1, 2)), 0.0)
+    assert merged.n_users == 2
+    waists = merged.positions[:, 3, 0]
+    np.testing.assert_allclose(sorted(waists), [0.01, 3.01])
+    assert np.all(merged.weights == 2.0)
+
+
+def test_identity_is_kept_from_frame_to_frame():
+    n = node("a")
+    first = n.submit(frame("a", 0.0, (0, 1, 2), (3, 1, 2)), 0.0)
+    second = n.submit(frame("a", PERIOD, (0.05, 1, 2), (3.05, 1, 2)), PERIOD)
+    assert first.user_ids.tolist() == second.user_ids.tolist()
+    by_id = dict(zip(second.user_ids.tolist(), second.positions[:, 3, 0]))
+    first_by_id = dict(zip(first.user_ids.tolist(), first.positions[:, 3, 0]))
+    for uid in by_id:
+        assert abs(by_id[uid] - first_by_id[uid]) < 0.1
+
+
+def test_nobody_seen_gives_empty_frames_not_errors():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0), 0.0)
+    merged = n.submit(frame("b", 0.0), 0.0)
+    assert merged is not None and merged.is_empty
+    assert merged.cell == "root"
+
+
+def test_frame_from_unknown_cell_is_rejected_by_name():
+    n = node("a")
+    with pytest.raises(FrameError, match="'zz'"):
+        n.submit(frame("zz", 0.0, (0, 1, 2)), 0.0)

@@ -1,0 +1,156 @@
+"""End to end: ``wamt serve`` as a subprocess, read by liblo's oscdump and by a plain UDP socket."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from wamt.joints import JOINT_NAMES
+from wamt.rig import builtin_rig
+from wamt.simulation import build_simulation
+
+DURATION_S = 4.0
+RATE_HZ = 30.0
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def oscdump():
+    path = shutil.which("oscdump")
+    if path is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail("oscdump (liblo-tools) is required in CI")
+        pytest.skip("oscdump (liblo-tools) not installed")
+    return path
+
+
+def serve(*adapters: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "wamt.cli", "serve", "--duration", str(DURATION_S), "--rate", str(RATE_HZ)]
+    for a in adapters:
+        cmd += ["--adapter", a]
+    return subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+
+
+def epoch_from(stderr: str) -> float:
+    match = re.search(r"simulation time 0 is ([0-9.]+)", stderr)
+    assert match, f"serve did not log its simulation epoch:\n{stderr}"
+    return float(match.group(1))
+
+
+def truth_at(epoch: float, times: np.ndarray) -> np.ndarray:
+    """(frames, joints, 3) ground truth of the default rig's one walker."""
+    world = build_simulation(builtin_rig("three-side-by-side"), epoch_s=epoch).world
+    return np.stack([world.ground_truth(t)[0][0] for t in times])
+
+
+def receive_json(sock: socket.socket, until: float) -> list[dict]:
+    docs = []
+    while time.monotonic() < until and len(docs) < 10_000:
+        try:
+            data = sock.recv(65536)
+        except socket.timeout:
+            continue
+        assert len(data) <= 1472
+        docs.append(json.loads(data))
+    return docs
+
+
+def test_serve_streams_fused_joints_close_to_ground_truth(oscdump):
+    osc_port, json_port = free_udp_port(), free_udp_port()
+    dump = subprocess.Popen([oscdump, "-L", str(osc_port)], stdout=subprocess.PIPE, text=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", json_port))
+    sock.settimeout(0.2)
+    try:
+        time.sleep(0.3)
+        proc = serve(f"osc:port={osc_port}", f"udp-json:port={json_port}")
+        docs = receive_json(sock, until=time.monotonic() + DURATION_S + 15)
+        _, stderr = proc.communicate(timeout=30)
+        assert proc.returncode == 0, stderr
+    finally:
+        sock.close()
+        dump.terminate()
+        osc_lines, _ = dump.communicate(timeout=10)
+    epoch = epoch_from(stderr)
+    assert "frames/s" in stderr
+
+    frames = {d["frame"]: d for d in docs}
+    assert len(frames) >= 0.8 * RATE_HZ * DURATION_S
+    tracked = [d for d in frames.values() if d["people"]]
+    assert len(tracked) >= 0.8 * len(frames)
+    times = np.array([d["time"] for d in tracked])
+    pos = np.array(
+        [[np.nan if v is None else v for v in d["people"][0]["position"]] for d in tracked], dtype=float
+    ).reshape(len(tracked), len(JOINT_NAMES), 3)
+    conf = np.array([d["people"][0]["confidence"] for d in tracked], dtype=float)
+    error = np.linalg.norm(pos - truth_at(epoch, times), axis=-1)[conf == 1.0]
+    assert error.size > 0.5 * conf.size
+    assert np.median(error) < 0.04
+    assert np.percentile(error, 95) < 0.12
+
+    check_osc(osc_lines.splitlines(), epoch)
+
+
+def ntp_to_unix(stamp: str) -> float:
+    seconds, fraction = stamp.split(".")
+    return int(seconds, 16) + int(fraction, 16) / 2**32 - 2_208_988_800
+
+
+def check_osc(lines: list[str], epoch: float) -> None:
+    frame_lines = [line.split() for line in lines if " /wamt/frame " in line]
+    assert len(frame_lines) >= 0.8 * RATE_HZ * DURATION_S
+    for stamp, _, types, number, users, t in frame_lines:
+        assert types == "iid"
+        assert abs(ntp_to_unix(stamp) - float(t)) < 1e-3
+    joint = re.compile(r"^(\S+) /wamt/user/(\d+)/joint/(\w+) fffffffff((?: \S+){9})$")
+    joints = [m for m in map(joint.match, lines) if m]
+    assert {m.group(3) for m in joints} == set(JOINT_NAMES)
+    seen = [m for m in joints if float(m.group(4).split()[7]) == 1.0]
+    assert seen
+    times = np.array([ntp_to_unix(m.group(1)) for m in seen])
+    names = [JOINT_NAMES.index(m.group(3)) for m in seen]
+    got = np.array([[float(v) for v in m.group(4).split()[:3]] for m in seen])
+    truth = truth_at(epoch, times)[np.arange(len(seen)), names]
+    error = np.linalg.norm(got - truth, axis=-1)
+    assert np.median(error) < 0.04
+
+
+def test_serve_help_names_the_options():
+    out = subprocess.run([sys.executable, "-m", "wamt.cli", "serve", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0
+    for option in ("--config", "--adapter", "--duration", "--rate"):
+        assert option in out.stdout
+
+
+def test_serve_with_broken_config_exits_2_naming_the_file(tmp_path):
+    rig = tmp_path / "broken.toml"
+    rig.write_text('[rig]\nname = "x"\nrate_hz = "fast"\nmaster = "a"\n')
+    out = subprocess.run(
+        [sys.executable, "-m", "wamt.cli", "serve", "--config", str(rig), "--duration", "1"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2
+    assert "broken.toml" in out.stderr and "rate_hz" in out.stderr
+
+
+def test_serve_with_unknown_adapter_exits_2_listing_the_installed_ones():
+    out = subprocess.run(
+        [sys.executable, "-m", "wamt.cli", "serve", "--adapter", "carrier-pigeon", "--duration", "1"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2
+    assert "carrier-pigeon" in out.stderr and "osc" in out.stderr and "udp-json" in out.stderr

@@ -1,0 +1,142 @@
+"""The ``wamt`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+import sys
+from typing import Sequence
+
+from .adapter import Adapter, available_adapters, create_adapter, parse_adapter_spec
+from .clock import WallClock
+from .errors import WamtError
+from .node import Node
+from .rig import builtin_rig_names, resolve_rig
+from .runner import Runner, Status
+from .simulation import build_simulation
+
+__all__ = ["main"]
+
+log = logging.getLogger("wamt")
+
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wamt",
+        description="Wide Area Motion Tracking: fuse the skeletons of many depth sensors and stream them.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    serve = verbs.add_parser(
+        "serve",
+        help="run the root node on a rig and stream fused skeletons to adapters",
+        description="Run the root node: read every cell of the rig, merge, and send each fused frame to "
+        "the adapters. Stops cleanly (exit 0) on Ctrl-C or after --duration.",
+        epilog="example: wamt serve --adapter osc --adapter udp-json:port=7000",
+    )
+    serve.add_argument(
+        "--config",
+        metavar="RIG",
+        help="rig TOML file, or the name of a built-in rig "
+        f"({', '.join(builtin_rig_names())}); default: three-side-by-side",
+    )
+    serve.add_argument(
+        "--adapter",
+        action="append",
+        default=[],
+        metavar="NAME[:KEY=VALUE,...]",
+        help="an output adapter with its options, repeatable (see 'wamt adapters')",
+    )
+    serve.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
+    serve.add_argument("--rate", type=_positive, metavar="HZ", help="merge rate, overriding the rig's rate_hz")
+
+    verbs.add_parser("adapters", help="list the installed output adapters and their options")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(
+        stream=sys.stderr,
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+    )
+    try:
+        if args.verb == "adapters":
+            return _list_adapters()
+        return _serve(args)
+    except WamtError as err:
+        log.error("%s", err)
+        return EXIT_USAGE
+
+
+def _list_adapters() -> int:
+    for name, cls in sorted(available_adapters().items()):
+        doc = (cls.__doc__ or "").strip().splitlines()
+        print(f"{name}: {doc[0] if doc else ''}")
+        for opt in cls.options:
+            print(f"    {opt.name}={opt.default!s:<12} {opt.help}")
+    return EXIT_OK
+
+
+def _serve(args: argparse.Namespace) -> int:
+    rig = resolve_rig(args.config)
+    rate_hz = args.rate or rig.rate_hz
+    adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]
+    opened: list[Adapter] = []
+    try:
+        for adapter in adapters:
+            adapter.open()
+            opened.append(adapter)
+        clock = WallClock()
+        epoch_s = clock.now()
+        cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
+        log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
+        node = Node("root", rig.world_from_cell(), rate_hz)
+        runner = Runner(node, cells, [a.send for a in opened], clock, on_status=_log_status)
+        log.info(
+            "serving rig %r (%s): %d cells, %d people, %.0f Hz, adapters: %s",
+            rig.name, rig.source, len(cells), len(rig.people), rate_hz,
+            ", ".join(args.adapter) or "none",
+        )
+        asyncio.run(_run_until_stopped(runner, args.duration))
+    finally:
+        for adapter in reversed(opened):
+            adapter.close()
+    log.info("stopped")
+    return EXIT_OK
+
+
+def _log_status(status: Status) -> None:
+    log.info("%s", status.line())
+
+
+async def _run_until_stopped(runner: Runner, duration_s: float | None) -> None:
+    task = asyncio.ensure_future(runner.run(math.inf if duration_s is None else duration_s))
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+
+
+if __name__ == "__main__":
+    sys.exit(main())

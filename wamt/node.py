@@ -1,0 +1,158 @@
+"""The node: keeps the latest frame of each cell, decides when to merge, and merges.
+
+Local and networked cells are the same to a node: frames arrive through :meth:`Node.submit`, already
+in the cell's own coordinates, and are brought into the node's world frame with the cell's calibration.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .calibration import Transform, transform_frame
+from .errors import FrameError
+from .identity import IdentityTracker
+from .joints import N_JOINTS
+from .merge import Strategy, Views, merge_paper
+from .pose import Frame
+
+__all__ = ["Node", "NodeStats"]
+
+DEADLINE_PERIODS = 1.5
+VALID_PERIODS = 2.0
+
+
+@dataclass
+class NodeStats:
+    """Counters for the status line."""
+
+    merges: int = 0
+    merge_seconds: float = 0.0
+    last_users: int = 0
+    rejected: int = 0
+
+    def take(self) -> tuple[int, float]:
+        """Merges and mean merge seconds since the last call, then reset them."""
+        merges, seconds = self.merges, self.merge_seconds
+        self.merges, self.merge_seconds = 0, 0.0
+        return merges, seconds / merges if merges else 0.0
+
+
+@dataclass
+class _Latest:
+    frame: Frame
+    received: float
+
+
+@dataclass
+class Node:
+    """Merges the cells named in ``world_from_cell`` into one frame per period (1 / rate_hz s)."""
+
+    name: str
+    world_from_cell: Mapping[str, Transform]
+    rate_hz: float
+    strategy: Strategy = merge_paper
+    identities: IdentityTracker = field(default_factory=IdentityTracker)
+    stats: NodeStats = field(default_factory=NodeStats)
+    _latest: dict[str, _Latest] = field(default_factory=dict)
+    _delivered: set[str] = field(default_factory=set)
+    _last_merge: float | None = None
+    _started: float | None = None
+    _sequence: int = 0
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def submit(self, frame: Frame, now: float) -> Frame | None:
+        """Take a cell's frame; return the merged frame if every tracking cell has now delivered."""
+        if frame.cell not in self.world_from_cell:
+            self.stats.rejected += 1
+            raise FrameError(f"node {self.name}: frame from unknown cell {frame.cell!r}")
+        world = transform_frame(frame, self.world_from_cell[frame.cell])
+        self._latest[frame.cell] = _Latest(world, now)
+        self._delivered.add(frame.cell)
+        if self._last_merge is None:
+            self._last_merge = self._started = now
+        if self._waiting(now) <= self._delivered:
+            return self._merge(now)
+        return None
+
+    def poll(self, now: float) -> Frame | None:
+        """Merge whatever is valid once the deadline (1.5 periods after the last merge) has passed."""
+        deadline = self.next_deadline()
+        if deadline is not None and now >= deadline:
+            return self._merge(now)
+        return None
+
+    def next_deadline(self) -> float | None:
+        """When :meth:`poll` will next merge, or None before the first frame."""
+        if self._last_merge is None:
+            return None
+        return self._last_merge + DEADLINE_PERIODS * self.period_s
+
+    def alive_cells(self, now: float) -> list[str]:
+        """Cells whose latest frame is still valid (at most two periods old)."""
+        horizon = now - VALID_PERIODS * self.period_s
+        return [c for c, latest in self._latest.items() if latest.received >= horizon]
+
+    def _waiting(self, now: float) -> set[str]:
+        alive = self.alive_cells(now)
+        tracking = {c for c in alive if not self._latest[c].frame.is_empty}
+        # Right after start-up, wait for cells that have not spoken yet rather than merge without them.
+        if self._started is not None and now < self._started + VALID_PERIODS * self.period_s:
+            tracking |= self.world_from_cell.keys() - self._latest.keys()
+        return tracking or set(alive)
+
+    def _merge(self, now: float) -> Frame:
+        started = time.perf_counter()
+        frames = [self._latest[c].frame for c in self.alive_cells(now)]
+        frames = [f for f in frames if not f.is_empty]
+        merged = self._merge_frames(frames, now)
+        self._delivered.clear()
+        self._last_merge = now
+        self._sequence += 1
+        self.stats.merges += 1
+        self.stats.merge_seconds += time.perf_counter() - started
+        self.stats.last_users = merged.n_users
+        return merged
+
+    def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
+        ids_per_frame = self.identities.assign(frames, now)
+        people = np.unique(np.concatenate(ids_per_frame)) if frames else np.zeros(0, np.int64)
+        if people.size == 0:
+            return Frame.empty(self.name, now, self._sequence)
+        views = _gather(frames, ids_per_frame, people)
+        m = self.strategy(views)
+        return Frame(
+            cell=self.name,
+            timestamp=max(f.timestamp for f in frames),
+            sequence=self._sequence,
+            user_ids=people.astype(np.int64),
+            positions=m.positions,
+            rotations=m.rotations,
+            position_confidence=m.position_confidence,
+            rotation_confidence=m.rotation_confidence,
+            weights=m.weights,
+        )
+
+
+def _gather(frames: list[Frame], ids_per_frame: list[np.ndarray], people: np.ndarray) -> Views:
+    """Arrange the frames' users as (people, views, joints, ...) with confidence 0 where unseen."""
+    n_people, n_views = people.size, len(frames)
+    positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
+    rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
+    pconf = np.zeros((n_people, n_views, N_JOINTS))
+    rconf = np.zeros((n_people, n_views, N_JOINTS))
+    weights = np.zeros((n_people, n_views, N_JOINTS))
+    for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
+        rows = np.searchsorted(people, ids)
+        positions[rows, v] = frame.positions
+        rotations[rows, v] = frame.rotations
+        pconf[rows, v] = frame.position_confidence
+        rconf[rows, v] = frame.rotation_confidence
+        weights[rows, v] = frame.weights
+    return Views(positions, rotations, pconf, rconf, weights)
