@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -14,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from frames import as_array, decode, reassemble
 from wamt.joints import JOINT_NAMES
 from wamt.rig import builtin_rig
 from wamt.simulation import build_simulation
@@ -65,13 +65,15 @@ def receive_json(sock: socket.socket, until: float) -> list[dict]:
         except socket.timeout:
             continue
         assert len(data) <= 1472
-        docs.append(json.loads(data))
+        docs.append(decode(data))
     return docs
 
 
-def test_serve_streams_fused_joints_close_to_ground_truth(oscdump):
+def test_serve_streams_fused_joints_close_to_ground_truth(oscdump, tmp_path):
     osc_port, json_port = free_udp_port(), free_udp_port()
-    dump = subprocess.Popen([oscdump, "-L", str(osc_port)], stdout=subprocess.PIPE, text=True)
+    # A file, not a pipe: a full pipe would stall oscdump and make it lose datagrams.
+    dump_out = (tmp_path / "oscdump.txt").open("w")
+    dump = subprocess.Popen([oscdump, "-L", str(osc_port)], stdout=dump_out, text=True)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", json_port))
     sock.settimeout(0.2)
@@ -84,19 +86,21 @@ def test_serve_streams_fused_joints_close_to_ground_truth(oscdump):
     finally:
         sock.close()
         dump.terminate()
-        osc_lines, _ = dump.communicate(timeout=10)
+        dump.wait(timeout=10)
+        dump_out.close()
+    osc_lines = (tmp_path / "oscdump.txt").read_text()
     epoch = epoch_from(stderr)
     assert "frames/s" in stderr
 
-    frames = {d["frame"]: d for d in docs}
+    frames = reassemble(docs)
     assert len(frames) >= 0.8 * RATE_HZ * DURATION_S
-    tracked = [d for d in frames.values() if d["people"]]
+    tracked = [f for f in frames.values() if f["people"]]
     assert len(tracked) >= 0.8 * len(frames)
-    times = np.array([d["time"] for d in tracked])
-    pos = np.array(
-        [[np.nan if v is None else v for v in d["people"][0]["position"]] for d in tracked], dtype=float
-    ).reshape(len(tracked), len(JOINT_NAMES), 3)
-    conf = np.array([d["people"][0]["confidence"] for d in tracked], dtype=float)
+    assert all(len(f["people"]) == 1 for f in tracked)
+    times = np.array([f["time"] for f in tracked])
+    people = [next(iter(f["people"].values())) for f in tracked]
+    pos = np.stack([as_array(p["position"], 3) for p in people])
+    conf = np.stack([as_array(p["confidence"], 1)[:, 0] for p in people])
     error = np.linalg.norm(pos - truth_at(epoch, times), axis=-1)[conf == 1.0]
     assert error.size > 0.5 * conf.size
     assert np.median(error) < 0.04

@@ -1,0 +1,399 @@
+"""The rig: which cells (sensors) exist, where they are, and who walks in front of them (TOML).
+
+=====================================  ==================================================================
+key                                    meaning
+=====================================  ==================================================================
+``[rig]``                              required table
+``rig.name``                           str, required
+``rig.rate_hz``                        number > 0, default 30: merge rate and simulated frame rate, Hz
+``rig.master``                         str, required: the cell whose placement is in world coordinates
+``rig.seed``                           int >= 0, default 0: seeds all simulated noise
+``[[cell]]``                           one table per cell, at least one
+``cell.name``                          str, required, unique, ``[A-Za-z0-9_-]+``
+``cell.source``                        str, default ``"simulated"``; one of :data:`CELL_SOURCES`
+``cell.model``                         str, default ``"kinect-v1"``; a key of ``wamt.sensor.SENSOR_MODELS``
+``[cell.placement]``                   required table (may be empty)
+``cell.placement.relative_to``         str: reference cell; default the master; the master has none (world)
+``cell.placement.position``            [x, y, z] metres in the reference's frame, default [0, 0, 0]
+``cell.placement.orientation``         [yaw, pitch, roll] degrees (see ``Transform``), default [0, 0, 0]
+``[[person]]``                         one table per simulated person, optional
+``person.name``                        str, required, unique
+``person.motion``                      str, required: ``"gait"`` or a ``.bvh`` path (relative to the file)
+``person.path``                        gait only, required: >= 2 floor waypoints [[x, z], ...] metres
+``person.speed``                       gait only: m/s > 0, default 1.0
+``person.height``                      gait only: metres in (1.0, 2.3), default 1.75
+``person.origin``                      bvh only: floor [x, z] metres of the clip start, default [0, 0]
+``person.heading``                     bvh only: degrees about +Y, default 0
+``person.bvh_scale``                   bvh only: metres per file unit > 0, default 0.056444 (CMU)
+=====================================  ==================================================================
+
+World frame: right-handed, Y up, metres, floor at y = 0. Unknown keys, wrong types, non-finite or
+out-of-range numbers and keys of the other motion kind are :class:`ConfigError` s naming the file and
+the dotted key (array indices count from 0, e.g. ``cell[2].placement.relative_to``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .calibration import Transform, resolve_chain
+from .errors import ConfigError
+from .sensor import SENSOR_MODELS
+
+__all__ = [
+    "DEFAULT_RIG",
+    "CELL_SOURCES",
+    "CellConfig",
+    "PersonConfig",
+    "Rig",
+    "load_rig",
+    "builtin_rig",
+    "builtin_rig_names",
+    "resolve_rig",
+]
+
+DEFAULT_RIG = "three-side-by-side"
+CELL_SOURCES: tuple[str, ...] = ("simulated",)
+
+_NAME = re.compile(r"[A-Za-z0-9_-]+")
+_CMU_SCALE_M = 0.056444
+_GAIT_KEYS = ("path", "speed", "height")
+_BVH_KEYS = ("origin", "heading", "bvh_scale")
+_TOML_TYPES = {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """One cell: its sensor and its placement relative to a reference cell (None: the world)."""
+
+    name: str
+    source: str
+    model: str
+    relative_to: str | None
+    position_m: tuple[float, float, float]
+    orientation_deg: tuple[float, float, float]
+
+    def reference_from_cell(self) -> Transform:
+        """The placement as a transform from this cell's frame to its reference's frame."""
+        return Transform.from_position_orientation(self.position_m, self.orientation_deg)
+
+
+@dataclass(frozen=True)
+class PersonConfig:
+    """One simulated person; ``motion`` is ``"gait"`` or ``"bvh"``, fields of the other kind are None."""
+
+    name: str
+    motion: str
+    path_m: tuple[tuple[float, float], ...] | None
+    speed_m_s: float | None
+    height_m: float | None
+    origin_xz_m: tuple[float, float] | None
+    heading_deg: float | None
+    bvh_path: Path | None
+    bvh_scale_m: float | None
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A validated rig; ``source`` is the file path or ``built-in:<name>``."""
+
+    name: str
+    source: str
+    rate_hz: float
+    master: str
+    seed: int
+    cells: tuple[CellConfig, ...]
+    people: tuple[PersonConfig, ...]
+
+    def world_from_cell(self) -> dict[str, Transform]:
+        """world_from_cell of every cell, following the placement chains to the master."""
+        links = {c.name: (c.relative_to, c.reference_from_cell()) for c in self.cells}
+        return resolve_chain(links, self.master)
+
+
+def load_rig(path: Path) -> Rig:
+    """Read and validate a rig file."""
+    path = Path(path)
+    return _load(path, str(path))
+
+
+def builtin_rig_names() -> list[str]:
+    """Names of the rigs shipped in the package ``wamt.rigs``."""
+    files = resources.files("wamt.rigs").iterdir()
+    return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
+
+
+def builtin_rig(name: str) -> Rig:
+    """A shipped rig by name, e.g. ``three-side-by-side``."""
+    names = builtin_rig_names()
+    if name not in names:
+        raise ConfigError(f"unknown built-in rig {name!r}; expected one of {', '.join(names)}")
+    with resources.as_file(resources.files("wamt.rigs") / f"{name}.toml") as path:
+        return _load(path, f"built-in:{name}")
+
+
+def resolve_rig(arg: str | None) -> Rig:
+    """None: the default rig; an existing path: that file; otherwise a built-in rig's name."""
+    if arg is None:
+        return builtin_rig(DEFAULT_RIG)
+    if Path(arg).exists():
+        return load_rig(Path(arg))
+    names = builtin_rig_names()
+    if arg in names:
+        return builtin_rig(arg)
+    raise ConfigError(
+        f"rig {arg!r}: no such file and no built-in rig of that name; expected a path to a rig "
+        f"TOML file or one of the built-in rigs: {', '.join(names)}"
+    )
+
+
+@dataclass(frozen=True)
+class _Key:
+    """Where a value sits: the file and the dotted key, for error messages."""
+
+    file: str
+    path: str
+
+    def __truediv__(self, name: str) -> _Key:
+        return _Key(self.file, f"{self.path}.{name}" if self.path else name)
+
+    def at(self, index: int) -> _Key:
+        return _Key(self.file, f"{self.path}[{index}]")
+
+    def error(self, problem: str) -> ConfigError:
+        return ConfigError(f"{self.file}: {self.path}: {problem}")
+
+
+def _load(path: Path, source: str) -> Rig:
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise ConfigError(f"{source}: cannot read rig file: {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{source}: not UTF-8 text ({err.reason} at byte {err.start})") from err
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        # tomllib's message ends with "(at line L, column C)".
+        raise ConfigError(f"{source}: invalid TOML: {err}") from err
+    return _parse_rig(raw, _Key(source, ""), path.parent)
+
+
+def _parse_rig(raw: dict[str, Any], root: _Key, base_dir: Path) -> Rig:
+    top = _table(raw, root, ("rig", "cell", "person"))
+    rig_key = root / "rig"
+    rig_keys = ("name", "rate_hz", "master", "seed")
+    rig = _table(_required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)
+    name = _string(_required(rig, "name", rig_key / "name", "a string"), rig_key / "name")
+    rate_hz = _number(rig.get("rate_hz", 30.0), rig_key / "rate_hz", "a number > 0", lambda x: x > 0)
+    seed = _integer(rig.get("seed", 0), rig_key / "seed", "an integer >= 0", lambda x: x >= 0)
+    master = _string(_required(rig, "master", rig_key / "master", "the name of a cell"), rig_key / "master")
+    raw_cells = _tables(top.get("cell"), root / "cell", minimum=1)
+    cells = tuple(_parse_cell(c, (root / "cell").at(i)) for i, c in enumerate(raw_cells))
+    names = [c.name for c in cells]
+    _check_unique(names, root / "cell", "cell")
+    if master not in names:
+        raise (rig_key / "master").error(f"unknown cell {master!r}; expected one of {', '.join(names)}")
+    cells = tuple(_with_reference(c, (root / "cell").at(i), master, names) for i, c in enumerate(cells))
+    raw_people = _tables(top.get("person", []), root / "person", minimum=0)
+    people = tuple(_parse_person(p, (root / "person").at(i), base_dir) for i, p in enumerate(raw_people))
+    _check_unique([p.name for p in people], root / "person", "person")
+    result = Rig(name, root.file, rate_hz, master, seed, cells, people)
+    try:
+        result.world_from_cell()
+    except ConfigError as err:
+        raise (root / "cell.placement.relative_to").error(str(err)) from err
+    return result
+
+
+def _parse_cell(raw: Any, key: _Key) -> CellConfig:
+    cell = _table(raw, key, ("name", "source", "model", "placement"))
+    name = _string(_required(cell, "name", key / "name", "a string"), key / "name")
+    if not _NAME.fullmatch(name):
+        raise (key / "name").error(f"invalid name {name!r}; expected letters, digits, '_' or '-' only")
+    place_key = key / "placement"
+    placement = _table(
+        _required(cell, "placement", place_key, "a [cell.placement] table"),
+        place_key,
+        ("relative_to", "position", "orientation"),
+    )
+    reference = placement.get("relative_to")
+    return CellConfig(
+        name=name,
+        source=_choice(cell.get("source", "simulated"), key / "source", "cell source", CELL_SOURCES),
+        model=_choice(cell.get("model", "kinect-v1"), key / "model", "sensor model", tuple(SENSOR_MODELS)),
+        relative_to=None if reference is None else _string(reference, place_key / "relative_to"),
+        position_m=_vector3(placement.get("position", [0.0, 0.0, 0.0]), place_key / "position",
+                            "[x, y, z] in metres"),
+        orientation_deg=_vector3(placement.get("orientation", [0.0, 0.0, 0.0]), place_key / "orientation",
+                                 "[yaw, pitch, roll] in degrees"),
+    )
+
+
+def _with_reference(cell: CellConfig, key: _Key, master: str, names: list[str]) -> CellConfig:
+    """Check the cell's reference and fill in the default (the master) for non-master cells."""
+    ref_key = key / "placement" / "relative_to"
+    if cell.name == master:
+        if cell.relative_to is not None:
+            raise ref_key.error(f"the master cell {master!r} is placed in the world; expected no relative_to")
+        return cell
+    if cell.relative_to is None:
+        return replace(cell, relative_to=master)
+    if cell.relative_to not in names:
+        raise ref_key.error(f"unknown cell {cell.relative_to!r}; expected one of {', '.join(names)}")
+    return cell
+
+
+def _parse_person(raw: Any, key: _Key, base_dir: Path) -> PersonConfig:
+    person = _table(raw, key, ("name", "motion", *_GAIT_KEYS, *_BVH_KEYS))
+    name = _string(_required(person, "name", key / "name", "a string"), key / "name")
+    if not name:
+        raise (key / "name").error("expected a non-empty string")
+    expect_motion = '"gait" or a path to a .bvh file'
+    motion = _string(_required(person, "motion", key / "motion", expect_motion), key / "motion")
+    if motion == "gait":
+        _forbid(person, key, _BVH_KEYS, "gait", _GAIT_KEYS)
+        return _gait_person(name, person, key)
+    if not motion.lower().endswith(".bvh"):
+        raise (key / "motion").error(f"unknown motion {motion!r}; expected {expect_motion}")
+    _forbid(person, key, _GAIT_KEYS, "bvh", _BVH_KEYS)
+    bvh_path = base_dir / motion
+    if not bvh_path.is_file():
+        raise (key / "motion").error(f"BVH file not found: {bvh_path}; expected an existing .bvh file")
+    return _bvh_person(name, bvh_path, person, key)
+
+
+def _gait_person(name: str, person: Mapping[str, Any], key: _Key) -> PersonConfig:
+    path = _waypoints(_required(person, "path", key / "path", "waypoints [[x, z], ...]"), key / "path")
+    speed = _number(person.get("speed", 1.0), key / "speed", "a speed in m/s > 0", lambda x: x > 0)
+    height = _number(
+        person.get("height", 1.75), key / "height", "a height in metres in (1.0, 2.3)",
+        lambda x: 1.0 < x < 2.3,
+    )
+    return PersonConfig(
+        name=name, motion="gait", path_m=path, speed_m_s=speed, height_m=height,
+        origin_xz_m=None, heading_deg=None, bvh_path=None, bvh_scale_m=None,
+    )
+
+
+def _bvh_person(name: str, bvh_path: Path, person: Mapping[str, Any], key: _Key) -> PersonConfig:
+    origin = _vector(person.get("origin", [0.0, 0.0]), key / "origin", 2, "[x, z] in metres")
+    heading = _number(person.get("heading", 0.0), key / "heading", "a finite angle in degrees", _any)
+    scale = _number(
+        person.get("bvh_scale", _CMU_SCALE_M), key / "bvh_scale", "metres per file unit > 0", lambda x: x > 0
+    )
+    return PersonConfig(
+        name=name, motion="bvh", path_m=None, speed_m_s=None, height_m=None,
+        origin_xz_m=(origin[0], origin[1]), heading_deg=heading, bvh_path=bvh_path, bvh_scale_m=scale,
+    )
+
+
+def _forbid(
+    person: Mapping[str, Any], key: _Key, names: tuple[str, ...], kind: str, own: tuple[str, ...]
+) -> None:
+    for name in names:
+        if name in person:
+            allowed = ", ".join(("name", "motion", *own))
+            raise (key / name).error(f"does not apply to {kind} motion; expected only {allowed}")
+
+
+def _waypoints(value: Any, key: _Key) -> tuple[tuple[float, float], ...]:
+    if not isinstance(value, list) or len(value) < 2:
+        expect = "an array of >= 2 waypoints [[x, z], ...] in metres"
+        raise key.error(f"expected {expect}, got {_describe(value)}")
+    points = tuple(_vector(p, key.at(i), 2, "[x, z] in metres") for i, p in enumerate(value))
+    for i in range(1, len(points)):
+        if points[i] == points[i - 1]:
+            raise key.at(i).error(f"repeats waypoint {i - 1}; expected consecutive waypoints to differ")
+    return tuple((x, z) for x, z in points)
+
+
+def _check_unique(names: list[str], key: _Key, what: str) -> None:
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            first = names.index(name)
+            raise (key.at(i) / "name").error(
+                f"duplicate {what} name {name!r} (also {key.path}[{first}]); expected unique names"
+            )
+
+
+def _describe(value: Any) -> str:
+    kind = _TOML_TYPES.get(type(value), type(value).__name__)
+    # Spell booleans the TOML way, as the user wrote them.
+    text = str(value).lower() if isinstance(value, bool) else repr(value)
+    return f"{text} ({kind})"
+
+
+def _table(value: Any, key: _Key, allowed: tuple[str, ...]) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise key.error(f"expected a table, got {_describe(value)}")
+    for name in value:
+        if name not in allowed:
+            raise (key / name).error(f"unknown key; expected one of {', '.join(allowed)}")
+    return value
+
+
+def _tables(value: Any, key: _Key, minimum: int) -> list[Any]:
+    if value is None or (isinstance(value, list) and len(value) < minimum):
+        raise key.error(f"expected at least {minimum} [[{key.path}]] table(s)")
+    if not isinstance(value, list):
+        raise key.error(f"expected an array of tables [[{key.path}]], got {_describe(value)}")
+    return value
+
+
+def _required(table: Mapping[str, Any], name: str, key: _Key, expect: str) -> Any:
+    if name not in table:
+        raise key.error(f"missing required key; expected {expect}")
+    return table[name]
+
+
+def _string(value: Any, key: _Key) -> str:
+    if not isinstance(value, str):
+        raise key.error(f"expected a string, got {_describe(value)}")
+    return value
+
+
+def _choice(value: Any, key: _Key, what: str, options: tuple[str, ...]) -> str:
+    text = _string(value, key)
+    if text not in options:
+        raise key.error(f"unknown {what} {text!r}; expected one of {', '.join(options)}")
+    return text
+
+
+def _number(value: Any, key: _Key, expect: str, ok: Callable[[float], bool]) -> float:
+    # bool is an int subclass in Python, but `true` is not a number in a rig file.
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise key.error(f"expected {expect}, got {_describe(value)}")
+    # TOML integers may exceed a float's range; that counts as not finite.
+    number = float(value) if isinstance(value, float) or abs(value) < 2**63 else math.inf
+    if not math.isfinite(number) or not ok(number):
+        raise key.error(f"expected {expect}, got {value!r}")
+    return number
+
+
+def _integer(value: Any, key: _Key, expect: str, ok: Callable[[int], bool]) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not ok(value):
+        raise key.error(f"expected {expect}, got {_describe(value)}")
+    return value
+
+
+def _vector(value: Any, key: _Key, length: int, expect: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != length:
+        raise key.error(f"expected {length} numbers {expect}, got {_describe(value)}")
+    return tuple(_number(v, key.at(i), f"a finite number ({expect})", _any) for i, v in enumerate(value))
+
+
+def _vector3(value: Any, key: _Key, expect: str) -> tuple[float, float, float]:
+    x, y, z = _vector(value, key, 3, expect)
+    return (x, y, z)
+
+
+def _any(_: float) -> bool:
+    return True
