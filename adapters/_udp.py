@@ -5,10 +5,12 @@ from __future__ import annotations
 import logging
 import socket
 import time
+from typing import ClassVar
 
 from wamt.errors import AdapterError
+from wamt.pose import Frame
 
-__all__ = ["UdpSender", "check_port"]
+__all__ = ["UdpSender", "DatagramAdapter", "check_port"]
 
 log = logging.getLogger(__name__)
 
@@ -83,3 +85,30 @@ class UdpSender:
             )
             self._last_warning = now
             self._unreported = 0
+
+
+class DatagramAdapter:
+    """Base of the adapters that turn each frame into datagrams for one receiver."""
+
+    name: ClassVar[str]
+
+    def __init__(self, host: str, port: int) -> None:
+        self._sender = UdpSender(self.name, host, port)
+
+    @property
+    def dropped(self) -> int:
+        """Datagrams the kernel refused (no receiver, full buffer) since the adapter was made."""
+        return self._sender.dropped
+
+    def encode(self, frame: Frame) -> list[bytes]:
+        raise NotImplementedError
+
+    def open(self) -> None:
+        self._sender.open()
+
+    def send(self, frame: Frame) -> None:
+        for datagram in self.encode(frame):
+            self._sender.send(datagram)
+
+    def close(self) -> None:
+        self._sender.close()

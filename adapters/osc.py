@@ -20,7 +20,7 @@ from wamt.joints import JOINT_NAMES, N_JOINTS
 from wamt.pose import Frame
 from wamt.quaternion import IDENTITY
 
-from ._udp import UdpSender
+from ._udp import DatagramAdapter
 
 __all__ = ["OscAdapter", "OscEncoder", "MAX_UDP_PAYLOAD", "joint_address"]
 
@@ -134,9 +134,10 @@ class OscEncoder:
         return sum(len(h) for h in heads) + N_JOINTS * _JOINT_ARGS_BYTES
 
 
-class OscAdapter:
+class OscAdapter(DatagramAdapter):
     """Sends every fused frame to one OSC receiver (see docs/osc.md)."""
 
+    name: ClassVar[str] = "osc"
     options: ClassVar[tuple[Option, ...]] = (
         Option("host", str, "127.0.0.1", "receiver host name or IP address"),
         Option("port", int, 9000, "receiver UDP port"),
@@ -144,20 +145,8 @@ class OscAdapter:
     )
 
     def __init__(self, host: str = "127.0.0.1", port: int = 9000, max_bytes: int = 8192) -> None:
+        super().__init__(host, port)
         self._encoder = OscEncoder(max_bytes)
-        self._sender = UdpSender("osc", host, port)
 
-    @property
-    def dropped(self) -> int:
-        """Datagrams the kernel refused (no receiver, full buffer) since the adapter was made."""
-        return self._sender.dropped
-
-    def open(self) -> None:
-        self._sender.open()
-
-    def send(self, frame: Frame) -> None:
-        for bundle in self._encoder.encode(frame):
-            self._sender.send(bundle)
-
-    def close(self) -> None:
-        self._sender.close()
+    def encode(self, frame: Frame) -> list[bytes]:
+        return self._encoder.encode(frame)

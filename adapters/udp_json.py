@@ -19,7 +19,7 @@ from wamt.errors import AdapterError
 from wamt.joints import N_JOINTS
 from wamt.pose import Frame
 
-from ._udp import UdpSender
+from ._udp import DatagramAdapter
 
 __all__ = ["UdpJsonAdapter", "encode_frame", "MAX_DATAGRAM", "SCHEMA_VERSION", "DECIMALS"]
 
@@ -167,28 +167,17 @@ def encode_frame(frame: Frame) -> list[bytes]:
     ]
 
 
-class UdpJsonAdapter:
+class UdpJsonAdapter(DatagramAdapter):
     """Sends every fused frame as JSON datagrams to one receiver (see docs/json.md)."""
 
+    name: ClassVar[str] = "udp-json"
     options: ClassVar[tuple[Option, ...]] = (
         Option("host", str, "127.0.0.1", "receiver host name or IP address"),
         Option("port", int, 7000, "receiver UDP port"),
     )
 
     def __init__(self, host: str = "127.0.0.1", port: int = 7000) -> None:
-        self._sender = UdpSender("udp-json", host, port)
+        super().__init__(host, port)
 
-    @property
-    def dropped(self) -> int:
-        """Datagrams the kernel refused (no receiver, full buffer) since the adapter was made."""
-        return self._sender.dropped
-
-    def open(self) -> None:
-        self._sender.open()
-
-    def send(self, frame: Frame) -> None:
-        for datagram in encode_frame(frame):
-            self._sender.send(datagram)
-
-    def close(self) -> None:
-        self._sender.close()
+    def encode(self, frame: Frame) -> list[bytes]:
+        return encode_frame(frame)

@@ -10,8 +10,12 @@ import numpy as np
 from wamt import quaternion as q
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.pose import Frame
+from wamt.sensor import sensor_model
 
-__all__ = ["make_frame", "make_worst_case_frame", "FRAME_TIME", "decode", "reassemble", "as_array"]
+__all__ = [
+    "make_frame", "make_worst_case_frame", "FRAME_TIME", "decode", "reassemble", "as_array",
+    "single_view_median_error_m",
+]
 
 #: A fixed moment in the past (2023-11-14), so receivers that honour OSC timetags act at once.
 FRAME_TIME = 1_700_000_000.125
@@ -139,3 +143,9 @@ def reassemble(documents: list[dict]) -> dict[tuple[str, int], dict]:
 
 def as_array(values: list, width: int) -> np.ndarray:
     return np.array([math.nan if v is None else v for v in values], dtype=np.float64).reshape(-1, width)
+
+
+def single_view_median_error_m(model: str, depth_m: float) -> float:
+    """Median 3-D error of one seen joint of one sensor at that depth: the chi(3) median, 1.538 sigma."""
+    m = sensor_model(model)
+    return 1.538 * (m.noise_m + m.noise_per_m2 * depth_m**2)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -45,12 +43,6 @@ SMALL = (
 )
 
 
-@pytest.fixture
-def motion_dir() -> Path:
-    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "motion"
-    if not (path / "131_01.bvh").is_file():
-        pytest.skip("CMU motion data not available")
-    return path
 
 
 def test_hierarchy_names_parents_offsets_and_channels_are_parsed():

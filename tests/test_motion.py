@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,12 +18,6 @@ WAIST = joint_index("waist")
 LHIP, RHIP = joint_index("left_hip"), joint_index("right_hip")
 
 
-@pytest.fixture
-def motion_dir() -> Path:
-    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "motion"
-    if not (path / "131_01.bvh").is_file():
-        pytest.skip("CMU motion data not available")
-    return path
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import pytest
 from wamt import quaternion
 from wamt.calibration import Transform
 from wamt.errors import FrameError
-from wamt.joints import N_JOINTS, REST_OFFSETS_M, PARENTS
+from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.node import Node
 from wamt.pose import Frame
 

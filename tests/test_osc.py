@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import queue
-import shutil
 import socket
 import struct
 import subprocess
@@ -25,15 +23,6 @@ NTP_UNIX_OFFSET = 2_208_988_800
 WAIT_S = 5.0
 
 
-@pytest.fixture
-def oscdump_path() -> str:
-    """oscdump's path; a missing oscdump skips the test, except on CI where it must be installed."""
-    path = shutil.which("oscdump")
-    if path is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("oscdump (liblo-tools) is required when CI=true")
-        pytest.skip("oscdump (liblo-tools) is not installed")
-    return path
 
 
 @dataclass

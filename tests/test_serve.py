@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
+import signal
 import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
-import pytest
 
-from frames import as_array, decode, reassemble
+from frames import as_array, decode, reassemble, single_view_median_error_m
 from wamt.joints import JOINT_NAMES
 from wamt.rig import builtin_rig
 from wamt.simulation import build_simulation
@@ -28,14 +26,6 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def oscdump():
-    path = shutil.which("oscdump")
-    if path is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("oscdump (liblo-tools) is required in CI")
-        pytest.skip("oscdump (liblo-tools) not installed")
-    return path
 
 
 def serve(*adapters: str) -> subprocess.Popen:
@@ -62,18 +52,18 @@ def receive_json(sock: socket.socket, until: float) -> list[dict]:
     while time.monotonic() < until and len(docs) < 10_000:
         try:
             data = sock.recv(65536)
-        except socket.timeout:
+        except TimeoutError:
             continue
         assert len(data) <= 1472
         docs.append(decode(data))
     return docs
 
 
-def test_serve_streams_fused_joints_close_to_ground_truth(oscdump, tmp_path):
+def test_serve_streams_fused_joints_close_to_ground_truth(oscdump_path, tmp_path):
     osc_port, json_port = free_udp_port(), free_udp_port()
     # A file, not a pipe: a full pipe would stall oscdump and make it lose datagrams.
     dump_out = (tmp_path / "oscdump.txt").open("w")
-    dump = subprocess.Popen([oscdump, "-L", str(osc_port)], stdout=dump_out, text=True)
+    dump = subprocess.Popen([oscdump_path, "-L", str(osc_port)], stdout=dump_out, text=True)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", json_port))
     sock.settimeout(0.2)
@@ -103,8 +93,8 @@ def test_serve_streams_fused_joints_close_to_ground_truth(oscdump, tmp_path):
     conf = np.stack([as_array(p["confidence"], 1)[:, 0] for p in people])
     error = np.linalg.norm(pos - truth_at(epoch, times), axis=-1)[conf == 1.0]
     assert error.size > 0.5 * conf.size
-    assert np.median(error) < 0.04
-    assert np.percentile(error, 95) < 0.12
+    assert np.median(error) < 1.1 * single_view_median_error_m("kinect-v1", 2.8)
+    assert np.percentile(error, 95) < 3.0 * single_view_median_error_m("kinect-v1", 3.2)
 
     check_osc(osc_lines.splitlines(), epoch)
 
@@ -117,7 +107,7 @@ def ntp_to_unix(stamp: str) -> float:
 def check_osc(lines: list[str], epoch: float) -> None:
     frame_lines = [line.split() for line in lines if " /wamt/frame " in line]
     assert len(frame_lines) >= 0.8 * RATE_HZ * DURATION_S
-    for stamp, _, types, number, users, t in frame_lines:
+    for stamp, _, types, _number, _users, t in frame_lines:
         assert types == "iid"
         assert abs(ntp_to_unix(stamp) - float(t)) < 1e-3
     joint = re.compile(r"^(\S+) /wamt/user/(\d+)/joint/(\w+) fffffffff((?: \S+){9})$")
@@ -130,7 +120,7 @@ def check_osc(lines: list[str], epoch: float) -> None:
     got = np.array([[float(v) for v in m.group(4).split()[:3]] for m in seen])
     truth = truth_at(epoch, times)[np.arange(len(seen)), names]
     error = np.linalg.norm(got - truth, axis=-1)
-    assert np.median(error) < 0.04
+    assert np.median(error) < 1.1 * single_view_median_error_m("kinect-v1", 2.8)
 
 
 def test_serve_help_names_the_options():
@@ -158,3 +148,28 @@ def test_serve_with_unknown_adapter_exits_2_listing_the_installed_ones():
     )
     assert out.returncode == 2
     assert "carrier-pigeon" in out.stderr and "osc" in out.stderr and "udp-json" in out.stderr
+
+
+def test_ctrl_c_stops_cleanly_with_exit_0():
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wamt.cli", "serve"], stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 30
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if "frames/s" in line or not line:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=30)
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert "stopped" in rest
+    assert "Traceback" not in rest
+
+
+def test_adapters_verb_lists_installed_adapters_with_options():
+    out = subprocess.run([sys.executable, "-m", "wamt.cli", "adapters"], capture_output=True, text=True)
+    assert out.returncode == 0
+    assert "osc:" in out.stdout and "udp-json:" in out.stdout
+    assert "port=9000" in out.stdout and "port=7000" in out.stdout

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import socket
 import time
 from pathlib import Path
@@ -15,7 +14,6 @@ import pytest
 from frames import as_array, decode, make_frame, make_worst_case_frame, reassemble
 from wamt.adapters.udp_json import DECIMALS, MAX_DATAGRAM, UdpJsonAdapter, encode_frame
 from wamt.errors import AdapterError
-from wamt.joints import N_JOINTS
 from wamt.pose import Frame
 
 SCHEMA = json.loads((Path(__file__).parent.parent / "docs" / "frame.schema.json").read_text())

@@ -6,6 +6,7 @@ in the cell's own coordinates, and are brought into the node's world frame with 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -58,8 +59,7 @@ class Node:
     identities: IdentityTracker = field(default_factory=IdentityTracker)
     stats: NodeStats = field(default_factory=NodeStats)
     _latest: dict[str, _Latest] = field(default_factory=dict)
-    _delivered: set[str] = field(default_factory=set)
-    _last_merge: float | None = None
+    _last_merge: float = -math.inf
     _started: float | None = None
     _sequence: int = 0
 
@@ -74,10 +74,9 @@ class Node:
             raise FrameError(f"node {self.name}: frame from unknown cell {frame.cell!r}")
         world = transform_frame(frame, self.world_from_cell[frame.cell])
         self._latest[frame.cell] = _Latest(world, now)
-        self._delivered.add(frame.cell)
-        if self._last_merge is None:
-            self._last_merge = self._started = now
-        if self._waiting(now) <= self._delivered:
+        if self._started is None:
+            self._started = now
+        if self._waiting(now) <= self._delivered():
             return self._merge(now)
         return None
 
@@ -90,14 +89,19 @@ class Node:
 
     def next_deadline(self) -> float | None:
         """When :meth:`poll` will next merge, or None before the first frame."""
-        if self._last_merge is None:
+        if self._started is None:
             return None
-        return self._last_merge + DEADLINE_PERIODS * self.period_s
+        return max(self._last_merge, self._started) + DEADLINE_PERIODS * self.period_s
 
     def alive_cells(self, now: float) -> list[str]:
         """Cells whose latest frame is still valid (at most two periods old)."""
         horizon = now - VALID_PERIODS * self.period_s
         return [c for c, latest in self._latest.items() if latest.received >= horizon]
+
+    def _delivered(self) -> set[str]:
+        # Strictly after: a frame that arrives at the very instant of a merge, after it, belongs to the
+        # next round, so cells read together stay in the same round.
+        return {c for c, latest in self._latest.items() if latest.received > self._last_merge}
 
     def _waiting(self, now: float) -> set[str]:
         alive = self.alive_cells(now)
@@ -112,7 +116,6 @@ class Node:
         frames = [self._latest[c].frame for c in self.alive_cells(now)]
         frames = [f for f in frames if not f.is_empty]
         merged = self._merge_frames(frames, now)
-        self._delivered.clear()
         self._last_merge = now
         self._sequence += 1
         self.stats.merges += 1
