@@ -1,4 +1,4 @@
-"""The ``wamt`` command line."""
+"""``wamt serve``: run the root node on a rig and stream fused frames to the adapters."""
 
 from __future__ import annotations
 
@@ -8,25 +8,19 @@ import contextlib
 import logging
 import math
 import signal
-import sys
-from typing import Sequence
 
-from .adapter import Adapter, available_adapters, create_adapter, parse_adapter_spec
-from .clock import WallClock
-from .errors import WamtError
-from .node import Node
-from .rig import builtin_rig_names, resolve_rig
-from .runner import Runner, Status
-from .simulation import build_simulation
-
-__all__ = ["main"]
+from ..adapter import Adapter, create_adapter, parse_adapter_spec
+from ..clock import WallClock
+from ..node import Node
+from ..rig import builtin_rig_names, resolve_rig
+from ..runner import Runner, Status
+from ..simulation import build_simulation
 
 log = logging.getLogger("wamt")
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
-
-def _positive(text: str) -> float:
+def positive_number(text: str) -> float:
+    """argparse type: a finite number > 0."""
     try:
         value = float(text)
     except ValueError:
@@ -36,14 +30,7 @@ def _positive(text: str) -> float:
     return value
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="wamt",
-        description="Wide Area Motion Tracking: fuse the skeletons of many depth sensors and stream them.",
-    )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-
+def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
     serve = verbs.add_parser(
         "serve",
         help="run the root node on a rig and stream fused skeletons to adapters",
@@ -64,40 +51,14 @@ def _parser() -> argparse.ArgumentParser:
         metavar="NAME[:KEY=VALUE,...]",
         help="an output adapter with its options, repeatable (see 'wamt adapters')",
     )
-    serve.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
-    serve.add_argument("--rate", type=_positive, metavar="HZ", help="merge rate, overriding the rig's rate_hz")
-
-    verbs.add_parser("adapters", help="list the installed output adapters and their options")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    logging.basicConfig(
-        stream=sys.stderr,
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        datefmt="%H:%M:%S",
+    serve.add_argument("--duration", type=positive_number, metavar="S", help="stop after S seconds")
+    serve.add_argument(
+        "--rate", type=positive_number, metavar="HZ", help="merge rate, overriding the rig's rate_hz"
     )
-    try:
-        if args.verb == "adapters":
-            return _list_adapters()
-        return _serve(args)
-    except WamtError as err:
-        log.error("%s", err)
-        return EXIT_USAGE
+    return serve
 
 
-def _list_adapters() -> int:
-    for name, cls in sorted(available_adapters().items()):
-        doc = (cls.__doc__ or "").strip().splitlines()
-        print(f"{name}: {doc[0] if doc else ''}")
-        for opt in cls.options:
-            print(f"    {opt.name}={opt.default!s:<12} {opt.help}")
-    return EXIT_OK
-
-
-def _serve(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     rig = resolve_rig(args.config)
     rate_hz = args.rate or rig.rate_hz
     adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]
@@ -122,7 +83,7 @@ def _serve(args: argparse.Namespace) -> int:
         for adapter in reversed(opened):
             adapter.close()
     log.info("stopped")
-    return EXIT_OK
+    return 0
 
 
 def _log_status(status: Status) -> None:
@@ -136,7 +97,3 @@ async def _run_until_stopped(runner: Runner, duration_s: float | None) -> None:
         loop.add_signal_handler(sig, task.cancel)
     with contextlib.suppress(asyncio.CancelledError):
         await task
-
-
-if __name__ == "__main__":
-    sys.exit(main())
