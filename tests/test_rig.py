@@ -349,7 +349,7 @@ def test_rig_table_is_required(tmp_path: Path) -> None:
 
 def test_missing_file_names_the_path(tmp_path: Path) -> None:
     path = tmp_path / "nope.toml"
-    with pytest.raises(ConfigError, match="nope.toml: cannot read rig file"):
+    with pytest.raises(ConfigError, match="nope.toml: cannot read file"):
         load_rig(path)
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from frames import single_view_median_error_m
 from wamt.clock import VirtualClock
+from wamt.errors import WamtError
 from wamt.node import Node
 from wamt.pose import Frame
 from wamt.rig import builtin_rig
@@ -84,3 +85,60 @@ def test_a_failing_output_neither_stops_fusion_nor_the_other_outputs():
     frames, runner, _ = run_rig("three-side-by-side", 2.0, sinks=[broken, got.append])
     assert len(got) == len(frames) > 50
     assert runner.sink_errors == len(frames)
+
+
+class Vanishing:
+    """A cell whose sensor is unplugged after ``frames`` reads."""
+
+    def __init__(self, inner, frames: int) -> None:
+        self.inner, self.left = inner, frames
+        self.name = inner.name
+
+    @property
+    def rate_hz(self) -> float:
+        return self.inner.rate_hz
+
+    def read(self, now: float):
+        self.left -= 1
+        if self.left < 0:
+            raise WamtError(f"{self.name}: device disconnected")
+        return self.inner.read(now)
+
+
+class Pushed:
+    """A push cell fed by an asyncio queue, like a link to a node below."""
+
+    def __init__(self, name: str, frames: list[Frame]) -> None:
+        self.name, self.frames = name, frames
+
+    async def stream(self, submit) -> None:
+        for frame in self.frames:
+            await asyncio.sleep(0)
+            submit(frame)
+        await asyncio.Event().wait()
+
+
+def test_a_vanishing_sensor_is_logged_and_the_others_keep_going(caplog):
+    rig = builtin_rig("three-side-by-side")
+    clock = VirtualClock()
+    sim = build_simulation(rig, epoch_s=clock.now())
+    cells = [Vanishing(sim.cells[0], 30), *sim.cells[1:]]
+    frames: list[Frame] = []
+    runner = Runner(Node("root", rig.world_from_cell(), rig.rate_hz), cells, [frames.append], clock)
+    asyncio.run(runner.run(5.0))
+    assert runner.cell_errors == (5 * 30 + 1) - 30  # reads at 0, 1/30, ..., 5 s inclusive
+    assert len(frames) >= 0.9 * 5 * 30
+    assert "device disconnected" in caplog.text
+
+
+def test_push_cells_and_taps_see_every_frame():
+    rig = builtin_rig("three-side-by-side")
+    clock = VirtualClock()
+    sim = build_simulation(rig, epoch_s=clock.now())
+    pushed = [sim.cells[2].read(clock.now() + i / 30) for i in range(5)]
+    tapped: list[Frame] = []
+    node = Node("root", rig.world_from_cell(), rig.rate_hz)
+    runner = Runner(node, sim.cells[:2], [], clock, push_cells=[Pushed("right", pushed)], taps=[tapped.append])
+    asyncio.run(runner.run(1.0))
+    assert sum(f.cell == "right" for f in tapped) == 5
+    assert sum(f.cell == "left" for f in tapped) == 31

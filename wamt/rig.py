@@ -34,10 +34,8 @@ the dotted key (array indices count from 0, e.g. ``cell[2].placement.relative_to
 
 from __future__ import annotations
 
-import math
 import re
-import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -46,6 +44,22 @@ from typing import Any
 from .calibration import Transform, resolve_chain
 from .errors import ConfigError
 from .sensor import SENSOR_MODELS
+from .validate import (
+    Key,
+    any_number,
+    check_unique,
+    choice,
+    describe,
+    integer,
+    number,
+    read_toml,
+    required,
+    string,
+    table,
+    tables,
+    vector,
+    vector3,
+)
 
 __all__ = [
     "DEFAULT_RIG",
@@ -66,7 +80,6 @@ _NAME = re.compile(r"[A-Za-z0-9_-]+")
 _CMU_SCALE_M = 0.056444
 _GAIT_KEYS = ("path", "speed", "height")
 _BVH_KEYS = ("origin", "heading", "bvh_scale")
-_TOML_TYPES = {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}
 
 
 @dataclass(frozen=True)
@@ -154,57 +167,29 @@ def resolve_rig(arg: str | None) -> Rig:
     )
 
 
-@dataclass(frozen=True)
-class _Key:
-    """Where a value sits: the file and the dotted key, for error messages."""
-
-    file: str
-    path: str
-
-    def __truediv__(self, name: str) -> _Key:
-        return _Key(self.file, f"{self.path}.{name}" if self.path else name)
-
-    def at(self, index: int) -> _Key:
-        return _Key(self.file, f"{self.path}[{index}]")
-
-    def error(self, problem: str) -> ConfigError:
-        return ConfigError(f"{self.file}: {self.path}: {problem}")
-
-
 def _load(path: Path, source: str) -> Rig:
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as err:
-        raise ConfigError(f"{source}: cannot read rig file: {err.strerror or err}") from err
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{source}: not UTF-8 text ({err.reason} at byte {err.start})") from err
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        # tomllib's message ends with "(at line L, column C)".
-        raise ConfigError(f"{source}: invalid TOML: {err}") from err
-    return _parse_rig(raw, _Key(source, ""), path.parent)
+    return _parse_rig(read_toml(path, source), Key(source, ""), path.parent)
 
 
-def _parse_rig(raw: dict[str, Any], root: _Key, base_dir: Path) -> Rig:
-    top = _table(raw, root, ("rig", "cell", "person"))
+def _parse_rig(raw: dict[str, Any], root: Key, base_dir: Path) -> Rig:
+    top = table(raw, root, ("rig", "cell", "person"))
     rig_key = root / "rig"
     rig_keys = ("name", "rate_hz", "master", "seed")
-    rig = _table(_required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)
-    name = _string(_required(rig, "name", rig_key / "name", "a string"), rig_key / "name")
-    rate_hz = _number(rig.get("rate_hz", 30.0), rig_key / "rate_hz", "a number > 0", lambda x: x > 0)
-    seed = _integer(rig.get("seed", 0), rig_key / "seed", "an integer >= 0", lambda x: x >= 0)
-    master = _string(_required(rig, "master", rig_key / "master", "the name of a cell"), rig_key / "master")
-    raw_cells = _tables(top.get("cell"), root / "cell", minimum=1)
+    rig = table(required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)
+    name = string(required(rig, "name", rig_key / "name", "a string"), rig_key / "name")
+    rate_hz = number(rig.get("rate_hz", 30.0), rig_key / "rate_hz", "a number > 0", lambda x: x > 0)
+    seed = integer(rig.get("seed", 0), rig_key / "seed", "an integer >= 0", lambda x: x >= 0)
+    master = string(required(rig, "master", rig_key / "master", "the name of a cell"), rig_key / "master")
+    raw_cells = tables(top.get("cell"), root / "cell", minimum=1)
     cells = tuple(_parse_cell(c, (root / "cell").at(i)) for i, c in enumerate(raw_cells))
     names = [c.name for c in cells]
-    _check_unique(names, root / "cell", "cell")
+    check_unique(names, root / "cell", "cell")
     if master not in names:
         raise (rig_key / "master").error(f"unknown cell {master!r}; expected one of {', '.join(names)}")
     cells = tuple(_with_reference(c, (root / "cell").at(i), master, names) for i, c in enumerate(cells))
-    raw_people = _tables(top.get("person", []), root / "person", minimum=0)
+    raw_people = tables(top.get("person", []), root / "person", minimum=0)
     people = tuple(_parse_person(p, (root / "person").at(i), base_dir) for i, p in enumerate(raw_people))
-    _check_unique([p.name for p in people], root / "person", "person")
+    check_unique([p.name for p in people], root / "person", "person")
     result = Rig(name, root.file, rate_hz, master, seed, cells, people)
     try:
         result.world_from_cell()
@@ -213,31 +198,31 @@ def _parse_rig(raw: dict[str, Any], root: _Key, base_dir: Path) -> Rig:
     return result
 
 
-def _parse_cell(raw: Any, key: _Key) -> CellConfig:
-    cell = _table(raw, key, ("name", "source", "model", "placement"))
-    name = _string(_required(cell, "name", key / "name", "a string"), key / "name")
+def _parse_cell(raw: Any, key: Key) -> CellConfig:
+    cell = table(raw, key, ("name", "source", "model", "placement"))
+    name = string(required(cell, "name", key / "name", "a string"), key / "name")
     if not _NAME.fullmatch(name):
         raise (key / "name").error(f"invalid name {name!r}; expected letters, digits, '_' or '-' only")
     place_key = key / "placement"
-    placement = _table(
-        _required(cell, "placement", place_key, "a [cell.placement] table"),
+    placement = table(
+        required(cell, "placement", place_key, "a [cell.placement] table"),
         place_key,
         ("relative_to", "position", "orientation"),
     )
     reference = placement.get("relative_to")
     return CellConfig(
         name=name,
-        source=_choice(cell.get("source", "simulated"), key / "source", "cell source", CELL_SOURCES),
-        model=_choice(cell.get("model", "kinect-v1"), key / "model", "sensor model", tuple(SENSOR_MODELS)),
-        relative_to=None if reference is None else _string(reference, place_key / "relative_to"),
-        position_m=_vector3(placement.get("position", [0.0, 0.0, 0.0]), place_key / "position",
+        source=choice(cell.get("source", "simulated"), key / "source", "cell source", CELL_SOURCES),
+        model=choice(cell.get("model", "kinect-v1"), key / "model", "sensor model", tuple(SENSOR_MODELS)),
+        relative_to=None if reference is None else string(reference, place_key / "relative_to"),
+        position_m=vector3(placement.get("position", [0.0, 0.0, 0.0]), place_key / "position",
                             "[x, y, z] in metres"),
-        orientation_deg=_vector3(placement.get("orientation", [0.0, 0.0, 0.0]), place_key / "orientation",
+        orientation_deg=vector3(placement.get("orientation", [0.0, 0.0, 0.0]), place_key / "orientation",
                                  "[yaw, pitch, roll] in degrees"),
     )
 
 
-def _with_reference(cell: CellConfig, key: _Key, master: str, names: list[str]) -> CellConfig:
+def _with_reference(cell: CellConfig, key: Key, master: str, names: list[str]) -> CellConfig:
     """Check the cell's reference and fill in the default (the master) for non-master cells."""
     ref_key = key / "placement" / "relative_to"
     if cell.name == master:
@@ -251,13 +236,13 @@ def _with_reference(cell: CellConfig, key: _Key, master: str, names: list[str]) 
     return cell
 
 
-def _parse_person(raw: Any, key: _Key, base_dir: Path) -> PersonConfig:
-    person = _table(raw, key, ("name", "motion", *_GAIT_KEYS, *_BVH_KEYS))
-    name = _string(_required(person, "name", key / "name", "a string"), key / "name")
+def _parse_person(raw: Any, key: Key, base_dir: Path) -> PersonConfig:
+    person = table(raw, key, ("name", "motion", *_GAIT_KEYS, *_BVH_KEYS))
+    name = string(required(person, "name", key / "name", "a string"), key / "name")
     if not name:
         raise (key / "name").error("expected a non-empty string")
     expect_motion = '"gait" or a path to a .bvh file'
-    motion = _string(_required(person, "motion", key / "motion", expect_motion), key / "motion")
+    motion = string(required(person, "motion", key / "motion", expect_motion), key / "motion")
     if motion == "gait":
         _forbid(person, key, _BVH_KEYS, "gait", _GAIT_KEYS)
         return _gait_person(name, person, key)
@@ -270,10 +255,10 @@ def _parse_person(raw: Any, key: _Key, base_dir: Path) -> PersonConfig:
     return _bvh_person(name, bvh_path, person, key)
 
 
-def _gait_person(name: str, person: Mapping[str, Any], key: _Key) -> PersonConfig:
-    path = _waypoints(_required(person, "path", key / "path", "waypoints [[x, z], ...]"), key / "path")
-    speed = _number(person.get("speed", 1.0), key / "speed", "a speed in m/s > 0", lambda x: x > 0)
-    height = _number(
+def _gait_person(name: str, person: Mapping[str, Any], key: Key) -> PersonConfig:
+    path = _waypoints(required(person, "path", key / "path", "waypoints [[x, z], ...]"), key / "path")
+    speed = number(person.get("speed", 1.0), key / "speed", "a speed in m/s > 0", lambda x: x > 0)
+    height = number(
         person.get("height", 1.75), key / "height", "a height in metres in (1.0, 2.3)",
         lambda x: 1.0 < x < 2.3,
     )
@@ -283,10 +268,10 @@ def _gait_person(name: str, person: Mapping[str, Any], key: _Key) -> PersonConfi
     )
 
 
-def _bvh_person(name: str, bvh_path: Path, person: Mapping[str, Any], key: _Key) -> PersonConfig:
-    origin = _vector(person.get("origin", [0.0, 0.0]), key / "origin", 2, "[x, z] in metres")
-    heading = _number(person.get("heading", 0.0), key / "heading", "a finite angle in degrees", _any)
-    scale = _number(
+def _bvh_person(name: str, bvh_path: Path, person: Mapping[str, Any], key: Key) -> PersonConfig:
+    origin = vector(person.get("origin", [0.0, 0.0]), key / "origin", 2, "[x, z] in metres")
+    heading = number(person.get("heading", 0.0), key / "heading", "a finite angle in degrees", any_number)
+    scale = number(
         person.get("bvh_scale", _CMU_SCALE_M), key / "bvh_scale", "metres per file unit > 0", lambda x: x > 0
     )
     return PersonConfig(
@@ -296,7 +281,7 @@ def _bvh_person(name: str, bvh_path: Path, person: Mapping[str, Any], key: _Key)
 
 
 def _forbid(
-    person: Mapping[str, Any], key: _Key, names: tuple[str, ...], kind: str, own: tuple[str, ...]
+    person: Mapping[str, Any], key: Key, names: tuple[str, ...], kind: str, own: tuple[str, ...]
 ) -> None:
     for name in names:
         if name in person:
@@ -304,96 +289,12 @@ def _forbid(
             raise (key / name).error(f"does not apply to {kind} motion; expected only {allowed}")
 
 
-def _waypoints(value: Any, key: _Key) -> tuple[tuple[float, float], ...]:
+def _waypoints(value: Any, key: Key) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list) or len(value) < 2:
         expect = "an array of >= 2 waypoints [[x, z], ...] in metres"
-        raise key.error(f"expected {expect}, got {_describe(value)}")
-    points = tuple(_vector(p, key.at(i), 2, "[x, z] in metres") for i, p in enumerate(value))
+        raise key.error(f"expected {expect}, got {describe(value)}")
+    points = tuple(vector(p, key.at(i), 2, "[x, z] in metres") for i, p in enumerate(value))
     for i in range(1, len(points)):
         if points[i] == points[i - 1]:
             raise key.at(i).error(f"repeats waypoint {i - 1}; expected consecutive waypoints to differ")
     return tuple((x, z) for x, z in points)
-
-
-def _check_unique(names: list[str], key: _Key, what: str) -> None:
-    for i, name in enumerate(names):
-        if name in names[:i]:
-            first = names.index(name)
-            raise (key.at(i) / "name").error(
-                f"duplicate {what} name {name!r} (also {key.path}[{first}]); expected unique names"
-            )
-
-
-def _describe(value: Any) -> str:
-    kind = _TOML_TYPES.get(type(value), type(value).__name__)
-    # Spell booleans the TOML way, as the user wrote them.
-    text = str(value).lower() if isinstance(value, bool) else repr(value)
-    return f"{text} ({kind})"
-
-
-def _table(value: Any, key: _Key, allowed: tuple[str, ...]) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise key.error(f"expected a table, got {_describe(value)}")
-    for name in value:
-        if name not in allowed:
-            raise (key / name).error(f"unknown key; expected one of {', '.join(allowed)}")
-    return value
-
-
-def _tables(value: Any, key: _Key, minimum: int) -> list[Any]:
-    if value is None or (isinstance(value, list) and len(value) < minimum):
-        raise key.error(f"expected at least {minimum} [[{key.path}]] table(s)")
-    if not isinstance(value, list):
-        raise key.error(f"expected an array of tables [[{key.path}]], got {_describe(value)}")
-    return value
-
-
-def _required(table: Mapping[str, Any], name: str, key: _Key, expect: str) -> Any:
-    if name not in table:
-        raise key.error(f"missing required key; expected {expect}")
-    return table[name]
-
-
-def _string(value: Any, key: _Key) -> str:
-    if not isinstance(value, str):
-        raise key.error(f"expected a string, got {_describe(value)}")
-    return value
-
-
-def _choice(value: Any, key: _Key, what: str, options: tuple[str, ...]) -> str:
-    text = _string(value, key)
-    if text not in options:
-        raise key.error(f"unknown {what} {text!r}; expected one of {', '.join(options)}")
-    return text
-
-
-def _number(value: Any, key: _Key, expect: str, ok: Callable[[float], bool]) -> float:
-    # bool is an int subclass in Python, but `true` is not a number in a rig file.
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise key.error(f"expected {expect}, got {_describe(value)}")
-    # TOML integers may exceed a float's range; that counts as not finite.
-    number = float(value) if isinstance(value, float) or abs(value) < 2**63 else math.inf
-    if not math.isfinite(number) or not ok(number):
-        raise key.error(f"expected {expect}, got {value!r}")
-    return number
-
-
-def _integer(value: Any, key: _Key, expect: str, ok: Callable[[int], bool]) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not ok(value):
-        raise key.error(f"expected {expect}, got {_describe(value)}")
-    return value
-
-
-def _vector(value: Any, key: _Key, length: int, expect: str) -> tuple[float, ...]:
-    if not isinstance(value, list) or len(value) != length:
-        raise key.error(f"expected {length} numbers {expect}, got {_describe(value)}")
-    return tuple(_number(v, key.at(i), f"a finite number ({expect})", _any) for i, v in enumerate(value))
-
-
-def _vector3(value: Any, key: _Key, expect: str) -> tuple[float, float, float]:
-    x, y, z = _vector(value, key, 3, expect)
-    return (x, y, z)
-
-
-def _any(_: float) -> bool:
-    return True

@@ -6,16 +6,18 @@ The same loop runs in real time with a :class:`~wamt.clock.WallClock` and as fas
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
 
 from .clock import Clock
+from .errors import WamtError
 from .node import Node
 from .pose import Frame
 
-__all__ = ["Cell", "Sink", "Runner", "Status"]
+__all__ = ["Cell", "PushCell", "Sink", "Runner", "Status"]
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +33,16 @@ class Cell(Protocol):
     def rate_hz(self) -> float: ...
 
     def read(self, now: float) -> Frame | None: ...
+
+
+class PushCell(Protocol):
+    """A source that delivers frames as they arrive (a node below, a tracker on the network)."""
+
+    name: str
+
+    async def stream(self, submit: Callable[[Frame], None]) -> None:
+        """Call ``submit`` with every frame until cancelled."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -59,8 +71,11 @@ class Runner:
     sinks: Sequence[Sink]
     clock: Clock
     on_status: Callable[[Status], None] | None = None
+    push_cells: Sequence[PushCell] = ()
+    taps: Sequence[Sink] = ()
     status_period_s: float = 1.0
     sink_errors: int = 0
+    cell_errors: int = 0
     _next_read: list[float] = field(default_factory=list)
 
     async def run(self, duration_s: float = math.inf) -> None:
@@ -70,17 +85,29 @@ class Runner:
         self._next_read = [start for _ in self.cells]
         last_status = start
         next_status = start + self.status_period_s
-        while True:
-            wake = min([*self._next_read, next_status, self._deadline()])
-            if wake > end:
-                break
-            await self.clock.sleep_until(wake)
-            now = self.clock.now()
-            self._read_due(now)
-            self._deliver(self.node.poll(now))
-            if now >= next_status:
-                self._report(now, now - last_status)
-                last_status, next_status = now, now + self.status_period_s
+        streams = [asyncio.ensure_future(c.stream(self.submit)) for c in self.push_cells]
+        try:
+            while True:
+                wake = min([*self._next_read, next_status, self._deadline()])
+                if wake > end:
+                    break
+                await self.clock.sleep_until(wake)
+                now = self.clock.now()
+                self._read_due(now)
+                self._deliver(self.node.poll(now))
+                if now >= next_status:
+                    self._report(now, now - last_status)
+                    last_status, next_status = now, now + self.status_period_s
+        finally:
+            for stream in streams:
+                stream.cancel()
+            await asyncio.gather(*streams, return_exceptions=True)
+
+    def submit(self, frame: Frame) -> None:
+        """Hand one cell frame to the node now; push cells call this as frames arrive."""
+        for tap in self.taps:
+            tap(frame)
+        self._deliver(self.node.submit(frame, self.clock.now()))
 
     def _deadline(self) -> float:
         deadline = self.node.next_deadline()
@@ -91,9 +118,15 @@ class Runner:
             if self._next_read[i] > now:
                 continue
             self._next_read[i] += 1.0 / cell.rate_hz
-            frame = cell.read(now)
+            try:
+                frame = cell.read(now)
+            except WamtError as err:  # a sensor that fails or vanishes must not stop the others
+                self.cell_errors += 1
+                if _worth_logging(self.cell_errors):
+                    log.error("cell %s: %s (%d cell errors so far)", cell.name, err, self.cell_errors)
+                continue
             if frame is not None:
-                self._deliver(self.node.submit(frame, now))
+                self.submit(frame)
 
     def _deliver(self, frame: Frame | None) -> None:
         if frame is None:
@@ -103,7 +136,7 @@ class Runner:
                 sink(frame)
             except Exception:  # one failing output must not stop fusion or the other outputs
                 self.sink_errors += 1
-                if self.sink_errors in (1, 10, 100) or self.sink_errors % 1000 == 0:
+                if _worth_logging(self.sink_errors):
                     log.exception("output failed (%d failures so far)", self.sink_errors)
 
     def _report(self, now: float, elapsed_s: float) -> None:
@@ -119,3 +152,8 @@ class Runner:
                 merge_ms=merge_s * 1000.0,
             )
         )
+
+
+def _worth_logging(count: int) -> bool:
+    """Log the 1st, 10th, 100th and every 1000th occurrence, so a persistent fault cannot flood the log."""
+    return count in (1, 10, 100) or count % 1000 == 0
