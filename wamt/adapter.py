@@ -1,8 +1,9 @@
 """The output-adapter plug-in contract and its loader (entry-point group ``wamt.adapters``).
 
 An adapter is a class with a tuple of :class:`Option` declarations and three methods. It is built
-from keyword options, opened once, given every fused frame, and closed. ``send`` must never block:
-a slow or absent receiver must cost the fusion nothing.
+from keyword options, opened once (inside the running asyncio event loop, so a server adapter may
+start listening on it), given every fused frame, and closed. ``send`` must never block: a slow or
+absent receiver must cost the fusion nothing.
 """
 
 from __future__ import annotations

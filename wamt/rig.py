@@ -172,7 +172,8 @@ def _load(path: Path, source: str) -> Rig:
 
 
 def _parse_rig(raw: dict[str, Any], root: Key, base_dir: Path) -> Rig:
-    top = table(raw, root, ("rig", "cell", "person"))
+    # [[node]] tables describe the node tree; wamt.tree reads and checks them.
+    top = table(raw, root, ("rig", "cell", "person", "node"))
     rig_key = root / "rig"
     rig_keys = ("name", "rate_hz", "master", "seed")
     rig = table(required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)

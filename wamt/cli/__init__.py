@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
 from collections.abc import Sequence
 
 from ..errors import WamtError
-from . import adapters, serve
 
 __all__ = ["main"]
 
 # Exit codes: 0 done, 1 failed, 2 usage or configuration error (argparse uses 2 as well).
 EXIT_USAGE = 2
 
-VERBS = (serve, adapters)
+# The verb modules of this package, in the order ``wamt --help`` lists them.
+VERB_MODULES = (
+    "serve",
+    "adapters",
+)
 
 log = logging.getLogger("wamt")
 
@@ -27,7 +31,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    for verb in VERBS:
+    for name in VERB_MODULES:
+        verb = importlib.import_module(f"{__name__}.{name}")
         verb.add_parser(verbs).set_defaults(run=verb.run)
     return parser
 

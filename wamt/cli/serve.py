@@ -62,26 +62,17 @@ def run(args: argparse.Namespace) -> int:
     rig = resolve_rig(args.config)
     rate_hz = args.rate or rig.rate_hz
     adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]
-    opened: list[Adapter] = []
-    try:
-        for adapter in adapters:
-            adapter.open()
-            opened.append(adapter)
-        clock = WallClock()
-        epoch_s = clock.now()
-        cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
-        log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
-        node = Node("root", rig.world_from_cell(), rate_hz)
-        runner = Runner(node, cells, [a.send for a in opened], clock, on_status=_log_status)
-        log.info(
-            "serving rig %r (%s): %d cells, %d people, %.0f Hz, adapters: %s",
-            rig.name, rig.source, len(cells), len(rig.people), rate_hz,
-            ", ".join(args.adapter) or "none",
-        )
-        asyncio.run(_run_until_stopped(runner, args.duration))
-    finally:
-        for adapter in reversed(opened):
-            adapter.close()
+    clock = WallClock()
+    epoch_s = clock.now()
+    cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
+    log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
+    node = Node("root", rig.world_from_cell(), rate_hz)
+    runner = Runner(node, cells, [a.send for a in adapters], clock, on_status=_log_status)
+    log.info(
+        "serving rig %r (%s): %d cells, %d people, %.0f Hz, adapters: %s",
+        rig.name, rig.source, len(cells), len(rig.people), rate_hz, ", ".join(args.adapter) or "none",
+    )
+    asyncio.run(_run_until_stopped(runner, adapters, args.duration))
     log.info("stopped")
     return 0
 
@@ -90,10 +81,19 @@ def _log_status(status: Status) -> None:
     log.info("%s", status.line())
 
 
-async def _run_until_stopped(runner: Runner, duration_s: float | None) -> None:
-    task = asyncio.ensure_future(runner.run(math.inf if duration_s is None else duration_s))
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, task.cancel)
-    with contextlib.suppress(asyncio.CancelledError):
-        await task
+async def _run_until_stopped(runner: Runner, adapters: list[Adapter], duration_s: float | None) -> None:
+    # Adapters open inside the event loop, so that servers among them (VRPN, WebSocket) can use it.
+    opened: list[Adapter] = []
+    try:
+        for adapter in adapters:
+            adapter.open()
+            opened.append(adapter)
+        task = asyncio.ensure_future(runner.run(math.inf if duration_s is None else duration_s))
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+    finally:
+        for adapter in reversed(opened):
+            adapter.close()
