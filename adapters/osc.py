@@ -1,8 +1,9 @@
-"""Fused frames as OSC bundles over UDP, one bundle (or a few, split by user) per frame.
+"""Fused frames as OSC bundles over UDP, in one of several profiles (address schemes).
 
-The wire format is specified in docs/osc.md. python-osc encodes every address, type tag and
-timetag; the per-joint messages are built once per user id as templates, so a frame only packs
-floats into them.
+``raw`` (the default) is wamt's own scheme, one bundle (or a few, split by user) per frame,
+specified in docs/osc.md; its per-joint messages are built once per user id as templates, so a
+frame only packs floats into them. ``vmc``, ``vrchat`` and ``vmt`` speak the protocols of avatar
+tools (docs/vmc.md, docs/vrchat.md), each encoded by its own module.
 """
 
 from __future__ import annotations
@@ -11,8 +12,6 @@ import struct
 from typing import ClassVar
 
 import numpy as np
-from pythonosc.osc_bundle_builder import OscBundleBuilder
-from pythonosc.osc_message_builder import OscMessageBuilder
 
 from wamt.adapter import Option
 from wamt.errors import AdapterError
@@ -20,9 +19,11 @@ from wamt.joints import JOINT_NAMES, N_JOINTS
 from wamt.pose import Frame
 from wamt.quaternion import IDENTITY
 
+from . import vmc, vmt, vrchat
 from ._udp import DatagramAdapter
+from .osc_packing import bundle_head, element_head
 
-__all__ = ["OscAdapter", "OscEncoder", "MAX_UDP_PAYLOAD", "joint_address"]
+__all__ = ["OscAdapter", "OscEncoder", "MAX_UDP_PAYLOAD", "joint_address", "PROFILE_PORTS"]
 
 #: The largest payload of one IPv4 UDP datagram.
 MAX_UDP_PAYLOAD = 65507
@@ -30,10 +31,8 @@ MAX_UDP_PAYLOAD = 65507
 FRAME_ADDRESS = "/wamt/frame"
 JOINT_VALUES = 9
 _FRAME_ARGS = struct.Struct(">iid")
-_SIZE = struct.Struct(">i")
 _JOINT_ARGS_BYTES = JOINT_VALUES * 4
 _JOINT_TAGS = "f" * JOINT_VALUES
-_ARG_BYTES = {"i": 4, "f": 4, "d": 8}
 # The frame number is an OSC int32; it wraps rather than failing after 2**31 frames.
 _INT32_WRAP = 2**31
 # The longest user id an int64 can spell, to size the smallest workable max_bytes.
@@ -47,21 +46,8 @@ def joint_address(user_id: int, joint: str) -> str:
     return f"/wamt/user/{user_id}/joint/{joint}"
 
 
-def _element_head(address: str, type_tags: str) -> bytes:
-    """Element size, address and type tags of a bundled message as python-osc encodes them.
-
-    The message's arguments, packed by the caller, follow these bytes directly.
-    """
-    builder = OscMessageBuilder(address)
-    for tag in type_tags:
-        builder.add_arg(0 if tag == "i" else 0.0, tag)
-    dgram = builder.build().dgram
-    args = sum(_ARG_BYTES[tag] for tag in type_tags)
-    return _SIZE.pack(len(dgram)) + dgram[:-args]
-
-
 def _user_heads(user_id: int) -> tuple[bytes, ...]:
-    return tuple(_element_head(joint_address(user_id, name), _JOINT_TAGS) for name in JOINT_NAMES)
+    return tuple(element_head(joint_address(user_id, name), _JOINT_TAGS) for name in JOINT_NAMES)
 
 
 def _joint_values(frame: Frame) -> np.ndarray:
@@ -77,7 +63,7 @@ class OscEncoder:
     """Turns a frame into self-contained OSC bundles of at most ``max_bytes`` each."""
 
     def __init__(self, max_bytes: int = 8192) -> None:
-        self._frame_head = _element_head(FRAME_ADDRESS, "iid")
+        self._frame_head = element_head(FRAME_ADDRESS, "iid")
         self._heads: dict[int, tuple[bytes, ...]] = {}
         smallest = self.bundle_overhead + self._block_size(_user_heads(_WIDEST_ID))
         if not smallest <= max_bytes <= MAX_UDP_PAYLOAD:
@@ -95,7 +81,7 @@ class OscEncoder:
     def encode(self, frame: Frame) -> list[bytes]:
         """The bundles of one frame; several only when one would exceed ``max_bytes``."""
         head = b"".join((
-            OscBundleBuilder(frame.timestamp).build().dgram,
+            bundle_head(frame.timestamp),
             self._frame_head,
             _FRAME_ARGS.pack(frame.sequence % _INT32_WRAP, frame.n_users, frame.timestamp),
         ))
@@ -134,19 +120,34 @@ class OscEncoder:
         return sum(len(h) for h in heads) + N_JOINTS * _JOINT_ARGS_BYTES
 
 
+#: Each profile's receiver port when none is given.
+PROFILE_PORTS = {"raw": 9000, "vmc": vmc.DEFAULT_PORT, "vrchat": vrchat.DEFAULT_PORT, "vmt": vmt.DEFAULT_PORT}
+
+
 class OscAdapter(DatagramAdapter):
-    """Sends every fused frame to one OSC receiver (see docs/osc.md)."""
+    """Sends every fused frame to one OSC receiver (see docs/osc.md, docs/vmc.md, docs/vrchat.md)."""
 
     name: ClassVar[str] = "osc"
     options: ClassVar[tuple[Option, ...]] = (
         Option("host", str, "127.0.0.1", "receiver host name or IP address"),
-        Option("port", int, 9000, "receiver UDP port"),
-        Option("max_bytes", int, 8192, "largest bundle in bytes; bigger frames are split by user"),
+        Option("port", int, 0,
+               "receiver UDP port; 0: the profile's own (raw 9000, vmc 39539, vrchat 9000, vmt 39570)"),
+        Option("profile", str, "raw", "address scheme: raw (wamt's), vmc, vrchat or vmt"),
+        Option("max_bytes", int, 8192, "raw: largest bundle in bytes; bigger frames are split by user"),
+        Option("person", int, 0, "vmc, vrchat, vmt: which person drives the avatar (0: the first in a frame)"),
     )
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 9000, max_bytes: int = 8192) -> None:
-        super().__init__(host, port)
-        self._encoder = OscEncoder(max_bytes)
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 0, profile: str = "raw", max_bytes: int = 8192, person: int = 0
+    ) -> None:
+        if profile not in PROFILE_PORTS:
+            raise AdapterError(f"osc: unknown profile {profile!r}; choose one of: {', '.join(PROFILE_PORTS)}")
+        super().__init__(host, port or PROFILE_PORTS[profile])
+        self.profile = profile
+        self._encoder = OscEncoder(max_bytes) if profile == "raw" else _AVATAR_ENCODERS[profile](person)
 
     def encode(self, frame: Frame) -> list[bytes]:
         return self._encoder.encode(frame)
+
+
+_AVATAR_ENCODERS = {"vmc": vmc.VmcEncoder, "vrchat": vrchat.VrchatEncoder, "vmt": vmt.VmtEncoder}

@@ -19,9 +19,10 @@ from wamt.errors import AdapterError
 from wamt.joints import N_JOINTS
 from wamt.pose import Frame
 
+from . import openptrack
 from ._udp import DatagramAdapter
 
-__all__ = ["UdpJsonAdapter", "encode_frame", "MAX_DATAGRAM", "SCHEMA_VERSION", "DECIMALS"]
+__all__ = ["UdpJsonAdapter", "encode_frame", "PROFILE_PORTS", "MAX_DATAGRAM", "SCHEMA_VERSION", "DECIMALS"]
 
 #: 1500-byte Ethernet MTU minus 20 bytes of IPv4 and 8 of UDP header.
 MAX_DATAGRAM = 1472
@@ -150,12 +151,12 @@ def _people(frame: Frame) -> list[_Person]:
     ]
 
 
-def encode_frame(frame: Frame) -> list[bytes]:
-    """The datagrams of one frame: complete JSON documents of at most MAX_DATAGRAM bytes each."""
+def encode_frame(frame: Frame, max_bytes: int = MAX_DATAGRAM) -> list[bytes]:
+    """The datagrams of one frame: complete JSON documents of at most ``max_bytes`` bytes each."""
     header = _header(frame)
     # Documents never outnumber joints, so this many digits always suffice for "part":[k,n].
     digits = len(str(max(1, frame.n_users * N_JOINTS)))
-    budget = MAX_DATAGRAM - len(header) - 2 * digits - len(",") - len(_PEOPLE) - len(_END)
+    budget = max_bytes - len(header) - 2 * digits - len(",") - len(_PEOPLE) - len(_END)
     packer = _Packer(frame.cell, budget)
     for person in _people(frame):
         packer.add_person(person)
@@ -167,17 +168,28 @@ def encode_frame(frame: Frame) -> list[bytes]:
     ]
 
 
+#: Each profile's receiver port when none is given.
+PROFILE_PORTS = {"wamt": 7000, "openptrack": openptrack.DEFAULT_PORT}
+
+
 class UdpJsonAdapter(DatagramAdapter):
-    """Sends every fused frame as JSON datagrams to one receiver (see docs/json.md)."""
+    """Sends every fused frame as JSON datagrams to one receiver (see docs/json.md, docs/openptrack.md)."""
 
     name: ClassVar[str] = "udp-json"
     options: ClassVar[tuple[Option, ...]] = (
         Option("host", str, "127.0.0.1", "receiver host name or IP address"),
-        Option("port", int, 7000, "receiver UDP port"),
+        Option("port", int, 0, "receiver UDP port; 0: the profile's own (wamt 7000, openptrack 21234)"),
+        Option("profile", str, "wamt", "document format: wamt (schema version 1) or openptrack"),
     )
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 7000) -> None:
-        super().__init__(host, port)
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, profile: str = "wamt") -> None:
+        if profile not in PROFILE_PORTS:
+            raise AdapterError(
+                f"udp-json: unknown profile {profile!r}; choose one of: {', '.join(PROFILE_PORTS)}"
+            )
+        super().__init__(host, port or PROFILE_PORTS[profile])
+        self.profile = profile
+        self._encode = encode_frame if profile == "wamt" else openptrack.OpenPTrackEncoder().encode
 
     def encode(self, frame: Frame) -> list[bytes]:
-        return encode_frame(frame)
+        return self._encode(frame)

@@ -29,6 +29,27 @@ def oscdump_path() -> str:
 
 
 @pytest.fixture
+def godot_command() -> list[str]:
+    """Godot 4 as tests/setup/godot.sh installs it: a Debian forky root run through its own loader."""
+    root = Path(os.environ.get("WAMT_GODOT_ROOT", Path.home() / ".cache" / "wamt" / "godot-forky"))
+    libs = root / "usr" / "lib" / "x86_64-linux-gnu"
+    if not (root / "usr" / "bin" / "godot").is_file():
+        _missing(f"Godot 4 (tests/setup/godot.sh installs it into {root})")
+    return [str(root / "usr" / "lib64" / "ld-linux-x86-64.so.2"), "--library-path",
+            f"{libs}:{libs / 'pulseaudio'}", str(root / "usr" / "bin" / "godot")]
+
+
+@pytest.fixture
+def mono_tools() -> dict[str, str]:
+    """Mono's C# compiler, NUnit's console runner and the NUnit 2.6 framework assembly."""
+    tools = {name: shutil.which(name) for name in ("mcs", "nunit-console")}
+    framework = Path("/usr/lib/cli/nunit.framework-2.6.3/nunit.framework.dll")
+    if None in tools.values() or not framework.is_file():
+        _missing("mono's mcs and nunit-console (tests/setup/mono.sh installs them)")
+    return {**tools, "framework": str(framework)}
+
+
+@pytest.fixture
 def motion_dir() -> Path:
     """The CMU motion capture folder (shared/data/motion beside the checkout)."""
     path = Path(__file__).resolve().parents[2] / "shared" / "data" / "motion"

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
+import threading
 
 import numpy as np
 
 from wamt import quaternion as q
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.pose import Frame
-from wamt.sensor import sensor_model
 
 __all__ = [
     "make_frame", "make_worst_case_frame", "FRAME_TIME", "decode", "reassemble", "as_array",
-    "single_view_median_error_m",
 ]
 
 #: A fixed moment in the past (2023-11-14), so receivers that honour OSC timetags act at once.
@@ -59,11 +59,12 @@ def make_frame(
     timestamp: float = FRAME_TIME,
     sequence: int = 42,
     cell: str = "node-a",
+    all_tracked: bool = False,
 ) -> Frame:
     """A fused frame of ``n_users`` people on a 30 m x 30 m floor, each missing a few joints.
 
     Every person loses one to three of the joints sensors drop most; one joint in three
-    of the others has a tracked position but an untracked rotation.
+    of the others has a tracked position but an untracked rotation. ``all_tracked`` keeps every joint.
     """
     rng = np.random.default_rng(seed)
     ids = np.sort(rng.choice(np.arange(1, 5000), size=n_users, replace=False)).astype(np.int64)
@@ -74,6 +75,8 @@ def make_frame(
     for u in range(n_users):
         root = np.array([rng.uniform(-15, 15), rng.uniform(0.9, 1.1), rng.uniform(-15, 15)])
         positions[u], rotations[u] = _pose(rng, root, rng.uniform(-180, 180))
+        if all_tracked:
+            continue
         lost = rng.choice(_OFTEN_LOST, size=rng.integers(1, 4), replace=False)
         pconf[u, lost] = 0.0
         rconf[u, lost] = 0.0
@@ -145,7 +148,25 @@ def as_array(values: list, width: int) -> np.ndarray:
     return np.array([math.nan if v is None else v for v in values], dtype=np.float64).reshape(-1, width)
 
 
-def single_view_median_error_m(model: str, depth_m: float) -> float:
-    """Median 3-D error of one seen joint of one sensor at that depth: the chi(3) median, 1.538 sigma."""
-    m = sensor_model(model)
-    return 1.538 * (m.noise_m + m.noise_per_m2 * depth_m**2)
+class LoopThread:
+    """An asyncio event loop in a thread, for server adapters driven by plain blocking test clients."""
+
+    def __init__(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self._thread.start()
+
+    def call(self, fn, *args, timeout_s: float = 5.0):
+        """Run fn(*args) on the loop (where adapters must be opened and fed) and return its result."""
+        async def run():
+            return fn(*args)
+        return asyncio.run_coroutine_threadsafe(run(), self.loop).result(timeout_s)
+
+    def settle(self, seconds: float = 0.05) -> None:
+        """Let the loop process pending I/O for a moment."""
+        asyncio.run_coroutine_threadsafe(asyncio.sleep(seconds), self.loop).result(seconds + 5.0)
+
+    def close(self) -> None:
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self._thread.join(timeout=5.0)
+        self.loop.close()

@@ -32,13 +32,14 @@ class Line:
     unix_time: float
     address: str
     types: str
-    args: list[float]
+    args: list  # floats, and str for string arguments (which oscdump prints in quotes)
 
     @classmethod
     def parse(cls, text: str) -> Line:
         stamp, address, types, *args = text.split()
         seconds, fraction = (int(part, 16) for part in stamp.split("."))
-        return cls(seconds - NTP_UNIX_OFFSET + fraction / 2**32, address, types, [float(a) for a in args])
+        values = [a.strip('"') if a.startswith('"') else float(a) for a in args]
+        return cls(seconds - NTP_UNIX_OFFSET + fraction / 2**32, address, types, values)
 
 
 def free_udp_port() -> int:

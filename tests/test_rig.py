@@ -97,7 +97,8 @@ def _sample_path(path_m: tuple[tuple[float, float], ...], step_m: float = 0.01) 
 
 
 def test_builtin_rig_names() -> None:
-    assert builtin_rig_names() == ["three-side-by-side", "two-rooms"]
+    names = builtin_rig_names()
+    assert {"three-side-by-side", "two-rooms"} <= set(names) and names == sorted(names)
 
 
 @pytest.mark.parametrize("name", ["three-side-by-side", "two-rooms"])
@@ -316,10 +317,19 @@ def test_bvh_person_errors(tmp_path: Path, extra: str, fragments: list[str]) -> 
     _assert_error(_write(tmp_path, _bvh_base(tmp_path) + extra), fragments)
 
 
-def test_missing_bvh_names_the_path(tmp_path: Path) -> None:
+def test_missing_bvh_names_the_file_and_where_it_was_looked_for(tmp_path: Path) -> None:
     text = _bvh_base(tmp_path).replace('"walk.bvh"', '"clips/missing.bvh"')
-    expected = str(tmp_path / "clips" / "missing.bvh")
-    _assert_error(_write(tmp_path, text), ["person[0].motion", "BVH file not found", expected])
+    expected = ["person[0].motion", "'clips/missing.bvh' not found", str(tmp_path), "--motion-dir"]
+    _assert_error(_write(tmp_path, text), expected)
+
+
+def test_bvh_is_found_in_the_motion_folders(tmp_path: Path) -> None:
+    motions = tmp_path / "motions"
+    motions.mkdir()
+    text = _bvh_base(tmp_path)
+    (tmp_path / "walk.bvh").rename(motions / "walk.bvh")
+    (person,) = load_rig(_write(tmp_path, text), motion_dirs=(motions,)).people
+    assert person.bvh_path == motions / "walk.bvh"
 
 
 def test_valid_bvh_base_loads(tmp_path: Path) -> None:
@@ -374,8 +384,7 @@ def test_resolve_rig_unknown_lists_both_options() -> None:
 
 
 def test_builtin_rig_unknown_lists_names() -> None:
-    expected = "unknown built-in rig 'x'; expected one of three-side-by-side, two-rooms"
-    with pytest.raises(ConfigError, match=expected):
+    with pytest.raises(ConfigError, match="unknown built-in rig 'x'; expected one of .*three-side-by-side"):
         builtin_rig("x")
 
 

@@ -6,8 +6,8 @@ import asyncio
 import time
 
 import numpy as np
+from simtools import single_view_median_error_m, unmirrored
 
-from frames import single_view_median_error_m
 from wamt.clock import VirtualClock
 from wamt.errors import WamtError
 from wamt.node import Node
@@ -29,11 +29,12 @@ def run_rig(name: str, duration_s: float, sinks=(), on_status=None) -> tuple[lis
 
 
 def errors_m(frames: list[Frame], sim) -> np.ndarray:
-    """Distances of every fully confident fused joint from the ground truth, metres."""
+    """Distances of every fully confident fused joint from the ground truth, metres, over the frames
+    in which no sensor sees the walker from behind (mirrored views are scored by ``wamt eval``)."""
+    tracked = [f for f in frames if not f.is_empty]
+    clean = unmirrored(sim, np.array([f.timestamp for f in tracked]))
     out = []
-    for f in frames:
-        if f.is_empty:
-            continue
+    for f in (f for f, ok in zip(tracked, clean) if ok):
         truth, _ = sim.world.ground_truth(f.timestamp)
         seen = f.position_confidence[0] == 1.0
         out.append(np.linalg.norm(f.positions[0] - truth[0], axis=-1)[seen])

@@ -10,8 +10,9 @@ import sys
 import time
 
 import numpy as np
+from simtools import single_view_median_error_m, unmirrored
 
-from frames import as_array, decode, reassemble, single_view_median_error_m
+from frames import as_array, decode, reassemble
 from wamt.joints import JOINT_NAMES
 from wamt.rig import builtin_rig
 from wamt.simulation import build_simulation
@@ -41,10 +42,12 @@ def epoch_from(stderr: str) -> float:
     return float(match.group(1))
 
 
-def truth_at(epoch: float, times: np.ndarray) -> np.ndarray:
-    """(frames, joints, 3) ground truth of the default rig's one walker."""
-    world = build_simulation(builtin_rig("three-side-by-side"), epoch_s=epoch).world
-    return np.stack([world.ground_truth(t)[0][0] for t in times])
+def truth_at(epoch: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, joints, 3) ground truth of the default rig's one walker, and (frames,) whether no
+    sensor saw the walker from behind then (mirrored views are scored by ``wamt eval``, not here)."""
+    sim = build_simulation(builtin_rig("three-side-by-side"), epoch_s=epoch)
+    truth = np.stack([sim.world.ground_truth(t)[0][0] for t in times])
+    return truth, unmirrored(sim, times)
 
 
 def receive_json(sock: socket.socket, until: float) -> list[dict]:
@@ -91,8 +94,9 @@ def test_serve_streams_fused_joints_close_to_ground_truth(oscdump_path, tmp_path
     people = [next(iter(f["people"].values())) for f in tracked]
     pos = np.stack([as_array(p["position"], 3) for p in people])
     conf = np.stack([as_array(p["confidence"], 1)[:, 0] for p in people])
-    error = np.linalg.norm(pos - truth_at(epoch, times), axis=-1)[conf == 1.0]
-    assert error.size > 0.5 * conf.size
+    truth, clean = truth_at(epoch, times)
+    error = np.linalg.norm(pos - truth, axis=-1)[clean[:, None] & (conf == 1.0)]
+    assert error.size > 0.2 * conf.size
     assert np.median(error) < 1.1 * single_view_median_error_m("kinect-v1", 2.8)
     assert np.percentile(error, 95) < 3.0 * single_view_median_error_m("kinect-v1", 3.2)
 
@@ -118,8 +122,8 @@ def check_osc(lines: list[str], epoch: float) -> None:
     times = np.array([ntp_to_unix(m.group(1)) for m in seen])
     names = [JOINT_NAMES.index(m.group(3)) for m in seen]
     got = np.array([[float(v) for v in m.group(4).split()[:3]] for m in seen])
-    truth = truth_at(epoch, times)[np.arange(len(seen)), names]
-    error = np.linalg.norm(got - truth, axis=-1)
+    truth, clean = truth_at(epoch, times)
+    error = np.linalg.norm(got - truth[np.arange(len(seen)), names], axis=-1)[clean]
     assert np.median(error) < 1.1 * single_view_median_error_m("kinect-v1", 2.8)
 
 
@@ -172,4 +176,4 @@ def test_adapters_verb_lists_installed_adapters_with_options():
     out = subprocess.run([sys.executable, "-m", "wamt.cli", "adapters"], capture_output=True, text=True)
     assert out.returncode == 0
     assert "osc:" in out.stdout and "udp-json:" in out.stdout
-    assert "port=9000" in out.stdout and "port=7000" in out.stdout
+    assert "raw 9000" in out.stdout and "wamt 7000" in out.stdout

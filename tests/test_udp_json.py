@@ -161,10 +161,16 @@ def test_bad_host_is_an_adapter_error_naming_it() -> None:
         adapter.open()
 
 
-@pytest.mark.parametrize("port", [0, 65536, -1])
+@pytest.mark.parametrize("port", [65536, -1])
 def test_out_of_range_port_is_rejected(port: int) -> None:
     with pytest.raises(AdapterError, match=f"port {port}"):
         UdpJsonAdapter(port=port)
+
+
+def test_port_0_means_the_profile_s_port_and_unknown_profiles_are_named() -> None:
+    assert UdpJsonAdapter()._sender._port == 7000
+    with pytest.raises(AdapterError, match="unknown profile 'opt'; choose one of: wamt, openptrack"):
+        UdpJsonAdapter(profile="opt")
 
 
 def _json_blocks(markdown: str) -> list[str]:

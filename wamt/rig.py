@@ -12,6 +12,7 @@ key                                    meaning
 ``cell.name``                          str, required, unique, ``[A-Za-z0-9_-]+``
 ``cell.source``                        str, default ``"simulated"``; one of :data:`CELL_SOURCES`
 ``cell.model``                         str, default ``"kinect-v1"``; a key of ``wamt.sensor.SENSOR_MODELS``
+``cell.node``                          str: the ``[[node]]`` of the tree that owns the cell, default the root
 ``[cell.placement]``                   required table (may be empty)
 ``cell.placement.relative_to``         str: reference cell; default the master; the master has none (world)
 ``cell.placement.position``            [x, y, z] metres in the reference's frame, default [0, 0, 0]
@@ -35,7 +36,7 @@ the dotted key (array indices count from 0, e.g. ``cell[2].placement.relative_to
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -92,6 +93,10 @@ class CellConfig:
     relative_to: str | None
     position_m: tuple[float, float, float]
     orientation_deg: tuple[float, float, float]
+    latency_ms: float | None = None
+    drop_rate: float | None = None
+    clock_offset_ms: float = 0.0
+    node: str | None = None  # the tree node owning the cell (wamt.tree checks it); None: the root
 
     def reference_from_cell(self) -> Transform:
         """The placement as a transform from this cell's frame to its reference's frame."""
@@ -131,10 +136,10 @@ class Rig:
         return resolve_chain(links, self.master)
 
 
-def load_rig(path: Path) -> Rig:
-    """Read and validate a rig file."""
+def load_rig(path: Path, motion_dirs: tuple[Path, ...] = ()) -> Rig:
+    """Read and validate a rig file; BVH motions are looked up beside it, then in ``motion_dirs``."""
     path = Path(path)
-    return _load(path, str(path))
+    return _load(path, str(path), motion_dirs)
 
 
 def builtin_rig_names() -> list[str]:
@@ -143,37 +148,38 @@ def builtin_rig_names() -> list[str]:
     return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
 
 
-def builtin_rig(name: str) -> Rig:
+def builtin_rig(name: str, motion_dirs: tuple[Path, ...] = ()) -> Rig:
     """A shipped rig by name, e.g. ``three-side-by-side``."""
     names = builtin_rig_names()
     if name not in names:
         raise ConfigError(f"unknown built-in rig {name!r}; expected one of {', '.join(names)}")
     with resources.as_file(resources.files("wamt.rigs") / f"{name}.toml") as path:
-        return _load(path, f"built-in:{name}")
+        return _load(path, f"built-in:{name}", motion_dirs)
 
 
-def resolve_rig(arg: str | None) -> Rig:
+def resolve_rig(arg: str | None, motion_dirs: tuple[Path, ...] = ()) -> Rig:
     """None: the default rig; an existing path: that file; otherwise a built-in rig's name."""
     if arg is None:
-        return builtin_rig(DEFAULT_RIG)
+        return builtin_rig(DEFAULT_RIG, motion_dirs)
     if Path(arg).exists():
-        return load_rig(Path(arg))
+        return load_rig(Path(arg), motion_dirs)
     names = builtin_rig_names()
     if arg in names:
-        return builtin_rig(arg)
+        return builtin_rig(arg, motion_dirs)
     raise ConfigError(
         f"rig {arg!r}: no such file and no built-in rig of that name; expected a path to a rig "
         f"TOML file or one of the built-in rigs: {', '.join(names)}"
     )
 
 
-def _load(path: Path, source: str) -> Rig:
-    return _parse_rig(read_toml(path, source), Key(source, ""), path.parent)
+def _load(path: Path, source: str, motion_dirs: tuple[Path, ...]) -> Rig:
+    return _parse_rig(read_toml(path, source), Key(source, ""), (path.parent, *motion_dirs))
 
 
-def _parse_rig(raw: dict[str, Any], root: Key, base_dir: Path) -> Rig:
-    # [[node]] tables describe the node tree; wamt.tree reads and checks them.
-    top = table(raw, root, ("rig", "cell", "person", "node"))
+def _parse_rig(raw: dict[str, Any], root: Key, motion_dirs: tuple[Path, ...]) -> Rig:
+    # [[node]] tables describe the node tree (wamt.tree reads them); [scenario] and [[room]] describe
+    # an evaluation scenario (wamt.scenario reads them).
+    top = table(raw, root, ("rig", "cell", "person", "node", "scenario", "room"))
     rig_key = root / "rig"
     rig_keys = ("name", "rate_hz", "master", "seed")
     rig = table(required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)
@@ -189,7 +195,9 @@ def _parse_rig(raw: dict[str, Any], root: Key, base_dir: Path) -> Rig:
         raise (rig_key / "master").error(f"unknown cell {master!r}; expected one of {', '.join(names)}")
     cells = tuple(_with_reference(c, (root / "cell").at(i), master, names) for i, c in enumerate(cells))
     raw_people = tables(top.get("person", []), root / "person", minimum=0)
-    people = tuple(_parse_person(p, (root / "person").at(i), base_dir) for i, p in enumerate(raw_people))
+    people = tuple(
+        _parse_person(p, (root / "person").at(i), motion_dirs) for i, p in enumerate(raw_people)
+    )
     check_unique([p.name for p in people], root / "person", "person")
     result = Rig(name, root.file, rate_hz, master, seed, cells, people)
     try:
@@ -200,7 +208,10 @@ def _parse_rig(raw: dict[str, Any], root: Key, base_dir: Path) -> Rig:
 
 
 def _parse_cell(raw: Any, key: Key) -> CellConfig:
-    cell = table(raw, key, ("name", "source", "model", "placement"))
+    cell = table(
+        raw, key, ("name", "source", "model", "placement", "latency_ms", "drop_rate", "clock_offset_ms",
+                   "node")
+    )
     name = string(required(cell, "name", key / "name", "a string"), key / "name")
     if not _NAME.fullmatch(name):
         raise (key / "name").error(f"invalid name {name!r}; expected letters, digits, '_' or '-' only")
@@ -220,7 +231,18 @@ def _parse_cell(raw: Any, key: Key) -> CellConfig:
                             "[x, y, z] in metres"),
         orientation_deg=vector3(placement.get("orientation", [0.0, 0.0, 0.0]), place_key / "orientation",
                                  "[yaw, pitch, roll] in degrees"),
+        latency_ms=_optional_number(cell, "latency_ms", key, "a latency in ms >= 0", lambda x: x >= 0),
+        drop_rate=_optional_number(cell, "drop_rate", key, "a share in [0, 1)", lambda x: 0 <= x < 1),
+        clock_offset_ms=number(cell.get("clock_offset_ms", 0.0), key / "clock_offset_ms",
+                               "a clock offset in ms", any_number),
+        node=None if "node" not in cell else string(cell["node"], key / "node"),
     )
+
+
+def _optional_number(
+    table_: Mapping[str, Any], name: str, key: Key, expect: str, ok: Callable[[float], bool]
+) -> float | None:
+    return None if name not in table_ else number(table_[name], key / name, expect, ok)
 
 
 def _with_reference(cell: CellConfig, key: Key, master: str, names: list[str]) -> CellConfig:
@@ -237,7 +259,7 @@ def _with_reference(cell: CellConfig, key: Key, master: str, names: list[str]) -
     return cell
 
 
-def _parse_person(raw: Any, key: Key, base_dir: Path) -> PersonConfig:
+def _parse_person(raw: Any, key: Key, motion_dirs: tuple[Path, ...]) -> PersonConfig:
     person = table(raw, key, ("name", "motion", *_GAIT_KEYS, *_BVH_KEYS))
     name = string(required(person, "name", key / "name", "a string"), key / "name")
     if not name:
@@ -250,10 +272,14 @@ def _parse_person(raw: Any, key: Key, base_dir: Path) -> PersonConfig:
     if not motion.lower().endswith(".bvh"):
         raise (key / "motion").error(f"unknown motion {motion!r}; expected {expect_motion}")
     _forbid(person, key, _GAIT_KEYS, "bvh", _BVH_KEYS)
-    bvh_path = base_dir / motion
-    if not bvh_path.is_file():
-        raise (key / "motion").error(f"BVH file not found: {bvh_path}; expected an existing .bvh file")
-    return _bvh_person(name, bvh_path, person, key)
+    found = [d / motion for d in motion_dirs if (d / motion).is_file()]
+    if not found:
+        where = ", ".join(str(d) for d in motion_dirs)
+        raise (key / "motion").error(
+            f"BVH file {motion!r} not found in {where}; expected an existing .bvh file "
+            "(give more folders to search with --motion-dir)"
+        )
+    return _bvh_person(name, found[0], person, key)
 
 
 def _gait_person(name: str, person: Mapping[str, Any], key: Key) -> PersonConfig:

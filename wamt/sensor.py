@@ -1,4 +1,4 @@
-"""Depth-sensor models: field of view, skeleton range and noise of each supported preset."""
+"""Depth-sensor models: field of view, skeleton range, noise, timing and failure of each preset."""
 
 from __future__ import annotations
 
@@ -9,10 +9,15 @@ __all__ = ["SensorModel", "SENSOR_MODELS", "sensor_model"]
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What a sensor and its skeleton tracker can see and how precisely.
+    """What a sensor and its skeleton tracker can see, how precisely, and when.
 
-    Joint position noise (standard deviation, metres) is ``noise_m + noise_per_m2 * depth_m**2`` for
-    seen joints; inferred joints get ``inferred_noise_factor`` times that.
+    Noise of a seen joint's position (standard deviation per axis, metres) is
+    ``noise_m + noise_per_m2 * depth_m**2``, drawn anew every frame; on top, every joint of a tracked
+    user has a fixed offset (standard deviation ``bias_m`` per axis) for as long as the tracker keeps
+    that user. Inferred joints (at the edge of the view, or hidden) get ``inferred_noise_factor``
+    times the noise. A frame shows the world ``latency_s`` before it is delivered; its timestamp is
+    off the true instant by ``frame_jitter_s`` (standard deviation); ``drop_rate`` of the frames never
+    arrive.
     """
 
     name: str
@@ -23,21 +28,26 @@ class SensorModel:
     noise_m: float
     noise_per_m2: float
     rotation_noise_deg: float
+    bias_m: float
+    latency_s: float
+    frame_jitter_s: float = 0.003
+    drop_rate: float = 0.01
     inferred_margin_deg: float = 6.0
     inferred_noise_factor: float = 3.0
     rate_hz: float = 30.0
 
 
-# Field of view and skeleton range from the sensors' specifications; noise levels are of the order
-# reported for skeleton joints (not raw depth): Kinect v1 error grows with the square of depth, the
-# time-of-flight sensors are flatter.
+# Field of view, skeleton range and latency from the sensors' specifications and published measurements
+# (Kinect v1 ~90 ms, v2 ~60 ms from motion to skeleton). Noise levels are of the order reported for
+# skeleton joints, not raw depth: Kinect v1's grows with the square of depth, the time-of-flight sensors'
+# are flatter; skeleton joints of these trackers sit a few centimetres off the anatomical joints.
 SENSOR_MODELS: dict[str, SensorModel] = {
     m.name: m
     for m in (
-        SensorModel("kinect-v1", 57.0, 43.0, 0.8, 4.0, 0.008, 0.0025, 4.0),
-        SensorModel("kinect-v2", 70.0, 60.0, 0.5, 4.5, 0.006, 0.0010, 3.0),
-        SensorModel("azure-kinect-nfov", 75.0, 65.0, 0.5, 3.9, 0.005, 0.0008, 2.5),
-        SensorModel("azure-kinect-wfov", 120.0, 120.0, 0.25, 2.2, 0.006, 0.0015, 2.5),
+        SensorModel("kinect-v1", 57.0, 43.0, 0.8, 4.0, 0.008, 0.0025, 4.0, 0.020, 0.090),
+        SensorModel("kinect-v2", 70.0, 60.0, 0.5, 4.5, 0.006, 0.0010, 3.0, 0.025, 0.060),
+        SensorModel("azure-kinect-nfov", 75.0, 65.0, 0.5, 3.9, 0.005, 0.0008, 2.5, 0.015, 0.070),
+        SensorModel("azure-kinect-wfov", 120.0, 120.0, 0.25, 2.2, 0.006, 0.0015, 2.5, 0.015, 0.070),
     )
 }
 

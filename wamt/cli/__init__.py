@@ -18,7 +18,12 @@ EXIT_USAGE = 2
 # The verb modules of this package, in the order ``wamt --help`` lists them.
 VERB_MODULES = (
     "serve",
+    "node",
+    "keys",
     "adapters",
+    "record",
+    "replay",
+    "export",
 )
 
 log = logging.getLogger("wamt")

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..adapter import available_adapters
+from ..adapter import COMMON_OPTIONS, Option, available_adapters
+
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -12,8 +14,13 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "adapters",
         help="list the installed output adapters and their options",
         description="List every adapter found in the entry-point group 'wamt.adapters', with its "
-        "options and their defaults, as used by 'wamt serve --adapter NAME:KEY=VALUE,...'.",
+        "options and their defaults, as used by 'wamt serve --adapter NAME:KEY=VALUE,...'. "
+        "Options listed under 'every adapter' apply to all of them.",
     )
+
+
+def _option_line(opt: Option) -> str:
+    return f"    {opt.name + '=' + str(opt.default):<24} {opt.help}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -21,5 +28,8 @@ def run(args: argparse.Namespace) -> int:
         doc = (cls.__doc__ or "").strip().splitlines()
         print(f"{name}: {doc[0] if doc else ''}")
         for opt in cls.options:
-            print(f"    {opt.name}={opt.default!s:<12} {opt.help}")
+            print(_option_line(opt))
+    print("every adapter:")
+    for opt in COMMON_OPTIONS:
+        print(_option_line(opt))
     return 0

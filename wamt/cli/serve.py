@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import logging
 import math
-import signal
 
 from ..adapter import Adapter, create_adapter, parse_adapter_spec
 from ..clock import WallClock
 from ..node import Node
-from ..rig import builtin_rig_names, resolve_rig
+from ..rig import Rig, builtin_rig_names, resolve_rig
 from ..runner import Runner, Status
 from ..simulation import build_simulation
+from ..tree import Tree, resolve_tree
+from .node import TreeNode, run_until_stopped
 
 log = logging.getLogger("wamt")
 
@@ -60,21 +60,36 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     rig = resolve_rig(args.config)
+    tree = resolve_tree(args.config)
     rate_hz = args.rate or rig.rate_hz
     adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]
+    if tree is None:
+        run_for = _local_runner(rig, rate_hz, adapters).run
+    else:
+        run_for = _tree_root(tree, rate_hz, adapters).run
+    log.info(
+        "serving rig %r (%s): %d cells, %d people, %.0f Hz, adapters: %s",
+        rig.name, rig.source, len(rig.cells), len(rig.people), rate_hz, ", ".join(args.adapter) or "none",
+    )
+    asyncio.run(run_until_stopped(run_for, adapters, args.duration))
+    log.info("stopped")
+    return 0
+
+
+def _local_runner(rig: Rig, rate_hz: float, adapters: list[Adapter]) -> Runner:
+    """The root node alone, with every cell of the rig simulated in this process."""
     clock = WallClock()
     epoch_s = clock.now()
     cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
     log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
     node = Node("root", rig.world_from_cell(), rate_hz)
-    runner = Runner(node, cells, [a.send for a in adapters], clock, on_status=_log_status)
-    log.info(
-        "serving rig %r (%s): %d cells, %d people, %.0f Hz, adapters: %s",
-        rig.name, rig.source, len(cells), len(rig.people), rate_hz, ", ".join(args.adapter) or "none",
-    )
-    asyncio.run(_run_until_stopped(runner, adapters, args.duration))
-    log.info("stopped")
-    return 0
+    return Runner(node, cells, [a.send for a in adapters], clock, on_status=_log_status)
+
+
+def _tree_root(tree: Tree, rate_hz: float, adapters: list[Adapter]) -> TreeNode:
+    """The root of the rig's node tree: its own cells plus the nodes below it."""
+    log.info("node tree: %s", ", ".join(f"{n.name} <- {n.parent}" if n.parent else n.name for n in tree.nodes))
+    return TreeNode(tree, tree.root.name, sinks=[a.send for a in adapters], rate_hz=rate_hz)
 
 
 def _log_status(status: Status) -> None:
@@ -82,18 +97,5 @@ def _log_status(status: Status) -> None:
 
 
 async def _run_until_stopped(runner: Runner, adapters: list[Adapter], duration_s: float | None) -> None:
-    # Adapters open inside the event loop, so that servers among them (VRPN, WebSocket) can use it.
-    opened: list[Adapter] = []
-    try:
-        for adapter in adapters:
-            adapter.open()
-            opened.append(adapter)
-        task = asyncio.ensure_future(runner.run(math.inf if duration_s is None else duration_s))
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-    finally:
-        for adapter in reversed(opened):
-            adapter.close()
+    """Run ``runner`` with the adapters until stopped (see :func:`wamt.cli.node.run_until_stopped`)."""
+    await run_until_stopped(runner.run, adapters, duration_s)

@@ -1,0 +1,157 @@
+"""Several hosts on one machine: a root and three node "PCs" in network namespaces joined by veth links
+with netem delay and loss; a node is killed and restarted mid-stream while the others keep tracking."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_tree import CONFIG, Tree, epoch_of
+
+PORT = 5620
+RECEIVER = """
+import json, socket, sys, time
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", int(sys.argv[1])))
+sock.settimeout(0.1)
+end = time.time() + float(sys.argv[2])
+with open(sys.argv[3], "w") as out:
+    while time.time() < end:
+        try:
+            doc = json.loads(sock.recv(65536))
+        except TimeoutError:
+            continue
+        if doc["part"][0] == 0:
+            out.write(f"{time.time()} {doc['users']}\\n")
+            out.flush()
+"""
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, timeout=10, capture_output=True)
+
+
+def _netem(namespace: str, device: str) -> bool:
+    """Add 5 ms +- 1 ms delay and 1 % loss to ``device``; False when the kernel has no netem."""
+    cmd = ["tc", "-n", namespace, "qdisc", "add", "dev", device, "root", "netem",
+           "delay", "5ms", "1ms", "loss", "1%"]
+    result = subprocess.run(cmd, timeout=10, capture_output=True, text=True)
+    if result.returncode != 0 and "unknown" not in result.stderr:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {result.stderr}")
+    return result.returncode == 0
+
+
+@pytest.fixture
+def hosts():
+    """Namespaces "r" (the root's PC) and "1".."3", each node PC linked to the root by its own veth."""
+    tag = f"w{os.getpid() % 100000}"
+    names = {k: f"{tag}{k}" for k in ("r", "1", "2", "3")}
+    reason = None
+    if os.geteuid() != 0:
+        reason = "network namespaces need root"
+    else:
+        try:
+            _ip("netns", "add", names["r"])
+        except (subprocess.CalledProcessError, FileNotFoundError) as err:
+            reason = f"'ip netns add' failed: {getattr(err, 'stderr', b'').decode(errors='replace') or err}"
+    if reason is not None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{reason}; the namespace test must run when CI=true")
+        pytest.skip(reason)
+    impaired = True
+    try:
+        _ip("-n", names["r"], "link", "set", "lo", "up")
+        for i in ("1", "2", "3"):
+            ns, a, b = names[i], f"{tag}r{i}", f"{tag}c{i}"
+            _ip("netns", "add", ns)
+            _ip("-n", ns, "link", "set", "lo", "up")
+            _ip("link", "add", a, "netns", names["r"], "type", "veth", "peer", "name", b, "netns", ns)
+            _ip("-n", names["r"], "addr", "add", f"10.77.{i}.1/24", "dev", a)
+            _ip("-n", ns, "addr", "add", f"10.77.{i}.2/24", "dev", b)
+            _ip("-n", names["r"], "link", "set", a, "up")
+            _ip("-n", ns, "link", "set", b, "up")
+            for where, dev in ((names["r"], a), (ns, b)):
+                impaired &= _netem(where, dev)
+        if not impaired:
+            # Some kernels (containers) lack the netem qdisc: the hosts are still real, only unimpaired.
+            warnings.warn("tc netem is not available in this kernel: links run without delay and loss",
+                          stacklevel=1)
+        yield names
+    finally:
+        for ns in names.values():
+            subprocess.run(["ip", "netns", "del", ns], timeout=10, capture_output=True)
+
+
+def wait_for_tracking(received: Path, timeout_s: float) -> None:
+    """Until the root has sent a frame with the walker; fails after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if received.exists() and any(line.split()[1] != "0" for line in received.read_text().splitlines()):
+            return
+        time.sleep(0.05)
+    raise AssertionError("the root never sent a frame with the walker")
+
+
+def tree_config(tmp_path: Path) -> Path:
+    text = (CONFIG / "fig1c-cell-per-node.toml").read_text()
+    text = text.replace('listen = "127.0.0.1:5620"', f'listen = "0.0.0.0:{PORT}"')
+    for i, name in enumerate(("pc-center", "pc-left", "pc-right"), start=1):
+        text = text.replace(f'name = "{name}"\nparent = "root"',
+                            f'name = "{name}"\nparent = "root"\nconnect = "10.77.{i}.1:{PORT}"')
+    path = tmp_path / "tree.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tracking(hosts, tmp_path):
+    config = tree_config(tmp_path)
+    ns = {"pc-center": hosts["1"], "pc-left": hosts["2"], "pc-right": hosts["3"]}
+    tree = Tree(config, tmp_path, 7000)
+    received = tmp_path / "received.txt"
+    receiver = subprocess.Popen(["ip", "netns", "exec", hosts["r"], sys.executable, "-c", RECEIVER, "7000",
+                                 "13", str(received)])
+    try:
+        tree.start("root", 11.0, root=True, prefix=("ip", "netns", "exec", hosts["r"]))
+        for name, where in ns.items():
+            tree.start(name, 10.5, prefix=("ip", "netns", "exec", where))
+        # The walker starts in the right view and reaches the left one about 4 s after the root's start;
+        # pc-left sees nothing before, so killing it must not disturb tracking.
+        wait_for_tracking(received, timeout_s=8.0)
+        killed = time.time()
+        tree.kill("pc-left")
+        time.sleep(1.0)
+        restarted = time.time()
+        tree.start("pc-left", 4.0, prefix=("ip", "netns", "exec", ns["pc-left"]))
+        tree.wait()
+        receiver.wait(timeout=30)
+    finally:
+        tree.stop()
+        if receiver.poll() is None:
+            receiver.kill()
+            receiver.wait(timeout=10)
+    rows = np.loadtxt(received, ndmin=2)
+    times, users = rows[:, 0], rows[:, 1]
+    outage = (times > killed) & (times < restarted + 1.0)
+    gaps = np.diff(times[outage])
+    print(f"root frames during the outage: {outage.sum()} in {restarted + 1.0 - killed:.1f} s, "
+          f"longest gap {gaps.max() * 1000:.0f} ms, with the walker: {int(users[outage].sum())}")
+    assert outage.sum() >= 0.9 * 30 * (restarted + 1.0 - killed)
+    assert gaps.max() < 0.2 and users[outage].mean() > 0.9
+    # The restarted node rejoins: the root sees its new session and hands it the state again.
+    root_log = tree.log("root")
+    assert epoch_of(root_log) > 0
+    rejoined = [m for m in re.finditer(r"(\d\d:\d\d:\d\d) INFO wamt.link: root-children: child pc-left", root_log)]
+    assert len(rejoined) == 2, root_log
+    hh, mm, ss = (int(x) for x in rejoined[1].group(1).split(":"))
+    local = time.localtime(restarted)
+    delay_s = (hh * 3600 + mm * 60 + ss) - (local.tm_hour * 3600 + local.tm_min * 60 + local.tm_sec)
+    print(f"pc-left rejoined {delay_s} s (log clock, 1 s resolution) after its restart")
+    assert delay_s <= 2
+    assert "cells 1/1 alive" in tree.log("pc-left")

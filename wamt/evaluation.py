@@ -1,0 +1,294 @@
+"""Running a scenario against ground truth: what each merge strategy produced, aligned with the truth."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from . import merge, quaternion
+from . import node as node_module
+from .calibration import transform_frame
+from .clock import VirtualClock
+from .identity import body_centres
+from .joints import N_JOINTS, joint_index
+from .node import Node
+from .pose import Frame
+from .runner import Runner
+from .scenario import Scenario
+from .simulation import Simulation, build_simulation, observe
+
+__all__ = ["EvalTrace", "SensorView", "ScenarioMap", "evaluate", "scenario_map", "BASELINES"]
+
+#: Always scored: the paper's merge, and the oracle that picks the best single view.
+BASELINES = ("paper", "best-single")
+
+
+@dataclass(frozen=True, eq=False)
+class EvalTrace:
+    """One strategy's output over a scenario, arranged per ground-truth person.
+
+    F output frames, P ground-truth people, J = 24 joints. Output people are matched to the true people
+    frame by frame; a true person with no matching output has NaN positions, confidence 0 and id -1.
+
+    times_s: (F,) the output frames' timestamps, seconds since the scenario's start.
+    emitted_s: (F,) when each output frame left the node, seconds since the start.
+    positions: (F, P, J, 3) metres, world; confidence: (F, P, J) position confidence.
+    output_ids: (F, P) int64 global id of the output person matched to each true person, -1 if none.
+    truth: (F, P, J, 3) metres, the true joint positions at ``times_s``.
+    views: (F, P) int64 number of sensors whose view holds the true person's torso (in FOV and range).
+    nearest_sensor_m: (F, P) distance from the true torso to the nearest sensor, metres.
+    """
+
+    strategy: str
+    times_s: np.ndarray
+    emitted_s: np.ndarray
+    positions: np.ndarray
+    confidence: np.ndarray
+    output_ids: np.ndarray
+    truth: np.ndarray
+    views: np.ndarray
+    nearest_sensor_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class SensorView:
+    """Where a sensor is and what it covers, for drawing: world position (3,), yaw of its view
+    direction about +Y in degrees (0 = looking along +Z, 90 = along +X), horizontal FOV, range."""
+
+    name: str
+    position_m: tuple[float, float, float]
+    yaw_deg: float
+    fov_h_deg: float
+    range_min_m: float
+    range_max_m: float
+
+
+@dataclass(frozen=True)
+class ScenarioMap:
+    """The top-down layout of a scenario: sensors and rooms (axis-aligned floor rectangles, x/z)."""
+
+    name: str
+    sensors: tuple[SensorView, ...]
+    rooms: tuple[tuple[str, tuple[float, float], tuple[float, float]], ...]
+    """Each room: (name, (x, z) of one corner, (x, z) of the opposite corner), metres."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Run:
+    """What one simulated run produced: output frames with their emission times, and cell frames with
+    their arrival times (both Unix seconds of the virtual clock)."""
+
+    outputs: list[tuple[float, Frame]]
+    arrivals: list[tuple[float, Frame]]
+
+
+EPOCH_S = 1_700_000_000.0
+_TORSO = joint_index("torso")
+_MATCH_GATE_M = 1.0
+
+
+def evaluate(
+    scenario: Scenario, strategies: Sequence[str], progress: Callable[[str, float], None] | None = None
+) -> tuple[list[EvalTrace], ScenarioMap]:
+    """Run the scenario once per strategy through the node code of ``serve`` on a virtual clock.
+
+    The baseline ``best-single`` (per frame, the one cell whose view of a person is closest to the
+    truth) comes from the cell frames of the first run. ``progress(strategy, share)`` hears how far
+    each run has got.
+    """
+    sim = _simulation(scenario)
+    truth = _Truth(sim)
+    traces = []
+    first: _Run | None = None
+    for name in strategies:
+        if first is None:
+            run = first = _run(scenario, merge.strategy(name), name, progress)
+        else:
+            run = _replay(scenario, merge.strategy(name), first.arrivals)
+        traces.append(_trace(name, [f for _, f in run.outputs], [e for e, _ in run.outputs], truth))
+        if progress is not None:
+            progress(name, 1.0)
+    if first is not None:
+        traces.insert(1, _best_single(scenario, first, truth))
+    return traces, scenario_map(scenario, sim)
+
+
+def _simulation(scenario: Scenario) -> Simulation:
+    return build_simulation(scenario.rig, EPOCH_S, calibration_error=scenario.calibration_error)
+
+
+def _run(
+    scenario: Scenario, strategy: merge.Strategy, name: str, progress: Callable[[str, float], None] | None
+) -> _Run:
+    rig, duration_s = scenario.rig, scenario.duration_s
+    sim = _simulation(scenario)
+    clock = VirtualClock(EPOCH_S)
+    outputs: list[tuple[float, Frame]] = []
+    arrivals: list[tuple[float, Frame]] = []
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy)
+    runner = Runner(
+        node, sim.cells, [lambda f: outputs.append((clock.now(), f))], clock,
+        taps=[lambda f: arrivals.append((clock.now(), f))],
+        on_status=None if progress is None else lambda _: progress(name, (clock.now() - EPOCH_S) / duration_s),
+    )
+    asyncio.run(runner.run(duration_s))
+    return _Run(_advancing(outputs), arrivals)
+
+
+def _replay(scenario: Scenario, strategy: merge.Strategy, arrivals: list[tuple[float, Frame]]) -> _Run:
+    """Feed the cell frames of an earlier run, at their arrival times, to a node with another strategy.
+
+    The simulation is deterministic, so this gives what a run of its own would, for the cost of the
+    merges alone.
+    """
+    rig = scenario.rig
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy)
+    outputs: list[tuple[float, Frame]] = []
+    k = 0
+    while k < len(arrivals):
+        now = arrivals[k][0]
+        deadline = node.next_deadline()
+        if deadline is not None and deadline < now:
+            # The runner wakes at a merge deadline between two reads; so does the replay.
+            merged = node.poll(deadline)
+            if merged is not None:
+                outputs.append((deadline, merged))
+            continue
+        while k < len(arrivals) and arrivals[k][0] == now:
+            merged = node.submit(arrivals[k][1], now)
+            if merged is not None:
+                outputs.append((now, merged))
+            k += 1
+        merged = node.poll(now)
+        if merged is not None:
+            outputs.append((now, merged))
+    return _Run(_advancing(outputs), arrivals)
+
+
+def _advancing(outputs: list[tuple[float, Frame]]) -> list[tuple[float, Frame]]:
+    """The outputs whose pose time moves on: a merge at the deadline with no news repeats old data."""
+    kept: list[tuple[float, Frame]] = []
+    for emitted, frame in outputs:
+        if not kept or frame.timestamp > kept[-1][1].timestamp:
+            kept.append((emitted, frame))
+    return kept
+
+
+class _Truth:
+    """Ground truth of a simulation, as seen by its real (not calibrated) sensors."""
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        self.sensor_positions = np.stack([c.world_from_sensor.translation for c in sim.cells])
+        self._sensor_from_world = [c.world_from_sensor.inverse() for c in sim.cells]
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """True positions (P, J, 3), sensor views of each torso (P,), nearest sensor distance (P,)."""
+        if t not in self._cache:
+            self._cache[t] = self._compute(t)
+        return self._cache[t]
+
+    def _compute(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        positions, _ = self.sim.world.ground_truth(t)
+        views = np.zeros(positions.shape[0], dtype=np.int64)
+        for cell, sensor_from_world in zip(self.sim.cells, self._sensor_from_world):
+            local = sensor_from_world.apply_points(positions[:, _TORSO])
+            conf, _ = observe(cell.model, local[:, None, :])
+            views += conf[:, 0] == 1.0
+        distance = np.linalg.norm(positions[:, None, _TORSO] - self.sensor_positions[None], axis=-1).min(axis=1)
+        return positions, views, distance
+
+
+def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) -> EvalTrace:
+    n_frames, n_people = len(frames), len(truth.sim.world.people)
+    positions = np.full((n_frames, n_people, N_JOINTS, 3), np.nan)
+    confidence = np.zeros((n_frames, n_people, N_JOINTS))
+    ids = np.full((n_frames, n_people), -1, dtype=np.int64)
+    true_p = np.full((n_frames, n_people, N_JOINTS, 3), np.nan)
+    views = np.zeros((n_frames, n_people), dtype=np.int64)
+    nearest = np.full((n_frames, n_people), np.nan)
+    for k, frame in enumerate(frames):
+        true_p[k], views[k], nearest[k] = truth.at(frame.timestamp)
+        rows, cols = _match(true_p[k], frame)
+        positions[k, rows] = frame.positions[cols]
+        confidence[k, rows] = frame.position_confidence[cols]
+        ids[k, rows] = frame.user_ids[cols]
+    times = np.array([f.timestamp for f in frames]) - EPOCH_S
+    emitted_s = np.asarray(emitted) - EPOCH_S
+    return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest)
+
+
+def _match(truth_p: np.ndarray, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (true people) and columns (frame users) paired by nearest body centre within a gate."""
+    if frame.is_empty or truth_p.shape[0] == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    cost = np.linalg.norm(np.nanmean(truth_p, axis=1)[:, None] - body_centres(frame)[None], axis=-1)
+    cost = np.where(np.isfinite(cost), cost, 1e6)
+    rows, cols = linear_sum_assignment(cost)
+    keep = cost[rows, cols] <= _MATCH_GATE_M
+    return rows[keep], cols[keep]
+
+
+def _best_single(scenario: Scenario, run: _Run, truth: _Truth) -> EvalTrace:
+    """The oracle baseline: at each output instant, per person, the single cell view nearest the truth."""
+    rig = scenario.rig
+    world_from = rig.world_from_cell()
+    valid_s = node_module.VALID_PERIODS / rig.rate_hz
+    latest: dict[str, tuple[float, Frame]] = {}
+    arrivals = iter(run.arrivals)
+    pending = next(arrivals, None)
+    chosen: list[Frame] = []
+    for emitted, _ in run.outputs:
+        while pending is not None and pending[0] <= emitted:
+            latest[pending[1].cell] = (pending[0], transform_frame(pending[1], world_from[pending[1].cell]))
+            pending = next(arrivals, None)
+        views = [f for t, f in latest.values() if t >= emitted - valid_s and not f.is_empty]
+        chosen.append(_closest_views(views, truth))
+    return _trace("best-single", chosen, [e for e, _ in run.outputs], truth)
+
+
+def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
+    """One frame holding, for each true person, the view with the lowest mean joint error."""
+    if not views:
+        return Frame.empty("best-single", max((f.timestamp for f in views), default=EPOCH_S), 0)
+    timestamp = max(f.timestamp for f in views)
+    true_p, _, _ = truth.at(timestamp)
+    best: dict[int, tuple[float, Frame, int]] = {}
+    for frame in views:
+        rows, cols = _match(true_p, frame)
+        for person, user in zip(rows, cols):
+            error = np.nanmean(np.linalg.norm(frame.positions[user] - true_p[person], axis=-1))
+            if np.isfinite(error) and (person not in best or error < best[person][0]):
+                best[person] = (error, frame, user)
+    if not best:
+        return Frame.empty("best-single", timestamp, 0)
+    people = sorted(best)
+    pick = [best[p] for p in people]
+    return Frame(
+        cell="best-single", timestamp=timestamp, sequence=0,
+        user_ids=np.array(people, dtype=np.int64),
+        positions=np.stack([f.positions[u] for _, f, u in pick]),
+        rotations=np.stack([f.rotations[u] for _, f, u in pick]),
+        position_confidence=np.stack([f.position_confidence[u] for _, f, u in pick]),
+        rotation_confidence=np.stack([f.rotation_confidence[u] for _, f, u in pick]),
+        weights=np.stack([f.weights[u] for _, f, u in pick]),
+    )
+
+
+def scenario_map(scenario: Scenario, sim: Simulation) -> ScenarioMap:
+    """The scenario's layout for the report: true sensor placements and the rooms."""
+    sensors = []
+    for cell in sim.cells:
+        view = quaternion.rotate(cell.world_from_sensor.rotation, np.array([0.0, 0.0, 1.0]))
+        sensors.append(SensorView(
+            cell.name, tuple(float(v) for v in cell.world_from_sensor.translation),
+            float(np.degrees(np.arctan2(view[0], view[2]))), cell.model.fov_h_deg,
+            cell.model.range_min_m, cell.model.range_max_m,
+        ))
+    rooms = tuple((r.name, r.min_xz_m, r.max_xz_m) for r in scenario.rooms)
+    return ScenarioMap(scenario.name, tuple(sensors), rooms)
