@@ -21,6 +21,7 @@ VERB_MODULES = (
     "node",
     "keys",
     "adapters",
+    "eval",
     "record",
     "replay",
     "export",
