@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["WamtError", "ConfigError", "AdapterError", "FrameError"]
+__all__ = ["WamtError", "ConfigError", "AdapterError", "FrameError", "worth_logging"]
 
 
 class WamtError(Exception):
@@ -19,3 +19,9 @@ class AdapterError(WamtError):
 
 class FrameError(WamtError):
     """Pose data from outside (a cell, a file, the network) has the wrong shape, type or range."""
+
+
+def worth_logging(count: int) -> bool:
+    """Whether the ``count``-th occurrence of a fault deserves a log line: the 1st, 10th, 100th and every
+    1000th, so that a persistent fault is seen without flooding the log."""
+    return count in (1, 10, 100) or count % 1000 == 0

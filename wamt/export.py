@@ -22,7 +22,7 @@ from . import quaternion as quat
 from .calibration import Transform
 from .clock import VirtualClock
 from .joints import JOINT_NAMES, N_JOINTS, PARENTS, REST_OFFSETS_M, ROOT
-from .motion import _primary_child, _shortest_arc
+from .motion import primary_child, shortest_arc
 from .node import Node
 from .pose import Frame
 from .recording import RecordingError
@@ -108,11 +108,11 @@ def _hold(values: np.ndarray, initial: np.ndarray) -> np.ndarray:
 
 def _aimed(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """(n, joints, 4) rotations turned so each segment points at its primary child's fused position."""
-    child = _primary_child()
+    child = primary_child()
     has = np.flatnonzero(child >= 0)
     rest_dir = quat.rotate(rot[:, has], REST_OFFSETS_M[child[has]])
     seen = pos[:, child[has]] - pos[:, has]
-    arc = _shortest_arc(rest_dir, np.where(np.isfinite(seen), seen, rest_dir))
+    arc = shortest_arc(rest_dir, np.where(np.isfinite(seen), seen, rest_dir))
     aimed = rot.copy()
     aimed[:, has] = quat.normalize(quat.multiply(arc, rot[:, has]))
     return aimed

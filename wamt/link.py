@@ -30,9 +30,8 @@ import zmq.auth
 from zmq.auth.asyncio import AsyncioAuthenticator
 from zmq.utils.monitor import parse_monitor_message
 
-from .errors import ConfigError, FrameError, WamtError
+from .errors import ConfigError, FrameError, WamtError, worth_logging
 from .pose import Frame
-from .runner import _worth_logging
 from .tree import MAX_STATE_BYTES
 from .wire import HEADER_BYTES, MAX_NAME_BYTES, MAX_USERS, USER_BYTES, decode_frame, encode_frame
 
@@ -100,7 +99,7 @@ class LinkStats:
 
     def count_refused(self, reason: str, *args: object) -> None:
         self.refused += 1
-        if _worth_logging(self.refused):
+        if worth_logging(self.refused):
             log.warning("dropped a message: " + reason + " (%d dropped so far)", *args, self.refused)
 
 
@@ -333,7 +332,7 @@ class _KnownKeys:
         if key in self._keys:
             return True
         self.refused += 1
-        if _worth_logging(self.refused):
+        if worth_logging(self.refused):
             log.warning("%s: refused a peer with unknown CURVE key %s (%d refused)", self._link, key.decode(),
                         self.refused)
         return False
@@ -369,7 +368,7 @@ async def _watch(sock: zmq.asyncio.Socket, link: str) -> None:
             kind = event["event"]
             if kind & _HANDSHAKE_FAILED:
                 failures += 1
-                if _worth_logging(failures):
+                if worth_logging(failures):
                     log.warning("%s: handshake refused (%s, %d so far): wrong or missing CURVE key?", link,
                                 zmq.Event(kind).name, failures)
             else:

@@ -20,7 +20,7 @@ from .joint_maps import cmu_bvh_map, convert
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, ROOT
 from .kinematics import forward_kinematics, topological_order
 
-__all__ = ["Motion", "GaitMotion", "BvhMotion", "rest_alignment"]
+__all__ = ["Motion", "GaitMotion", "BvhMotion", "rest_alignment", "primary_child", "shortest_arc"]
 
 _EY = np.array([0.0, 1.0, 0.0])
 # Samples of the gait per stride: forward kinematics of one pose costs ~2 ms, interpolating a table
@@ -116,7 +116,7 @@ def _interpolate(positions: np.ndarray, rotations: np.ndarray, where: float) -> 
     return blended, quat.slerp(rotations[i], rotations[i + 1], w)
 
 
-def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(..., 4) rotations taking directions a (..., 3) onto b (..., 3); identity where either is 0."""
     with np.errstate(invalid="ignore", divide="ignore"):
         a = a / np.linalg.norm(a, axis=-1, keepdims=True)
@@ -129,7 +129,7 @@ def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return quat.normalize(np.where(np.isfinite(q), q, quat.IDENTITY))
 
 
-def _primary_child() -> np.ndarray:
+def primary_child() -> np.ndarray:
     """(24,) int: the child whose direction defines each joint's segment (midline first), -1 at leaves."""
     child = np.full(N_JOINTS, -1)
     for j in range(N_JOINTS - 1, -1, -1):
@@ -146,10 +146,10 @@ def rest_alignment(rest_positions: np.ndarray) -> np.ndarray:
     points from a joint to its primary child; leaves inherit their parent's alignment, twist about a
     segment is left as it is.
     """
-    child = _primary_child()
+    child = primary_child()
     align = np.tile(quat.IDENTITY, (N_JOINTS, 1))
     has = child >= 0
-    align[has] = _shortest_arc(REST_OFFSETS_M[child[has]], rest_positions[child[has]] - rest_positions[has])
+    align[has] = shortest_arc(REST_OFFSETS_M[child[has]], rest_positions[child[has]] - rest_positions[has])
     for j in topological_order(PARENTS):
         if not has[j] and PARENTS[j] >= 0:
             align[j] = align[PARENTS[j]]

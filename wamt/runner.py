@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
 
 from .clock import Clock
-from .errors import WamtError
+from .errors import WamtError, worth_logging
 from .node import Node
 from .pose import Frame
 
@@ -122,7 +122,7 @@ class Runner:
                 frame = cell.read(now)
             except WamtError as err:  # a sensor that fails or vanishes must not stop the others
                 self.cell_errors += 1
-                if _worth_logging(self.cell_errors):
+                if worth_logging(self.cell_errors):
                     log.error("cell %s: %s (%d cell errors so far)", cell.name, err, self.cell_errors)
                 continue
             if frame is not None:
@@ -136,7 +136,7 @@ class Runner:
                 sink(frame)
             except Exception:  # one failing output must not stop fusion or the other outputs
                 self.sink_errors += 1
-                if _worth_logging(self.sink_errors):
+                if worth_logging(self.sink_errors):
                     log.exception("output failed (%d failures so far)", self.sink_errors)
 
     def _report(self, now: float, elapsed_s: float) -> None:
@@ -147,13 +147,8 @@ class Runner:
             Status(
                 frames_per_s=merges / elapsed_s if elapsed_s > 0 else 0.0,
                 cells_alive=len(self.node.alive_cells(now)),
-                cells_total=len(self.cells),
+                cells_total=len(self.node.world_from_cell),
                 users=self.node.stats.last_users,
                 merge_ms=merge_s * 1000.0,
             )
         )
-
-
-def _worth_logging(count: int) -> bool:
-    """Log the 1st, 10th, 100th and every 1000th occurrence, so a persistent fault cannot flood the log."""
-    return count in (1, 10, 100) or count % 1000 == 0

@@ -12,7 +12,8 @@ from ..node import Node
 from ..rig import resolve_rig
 from ..runner import Runner
 from ..sources.replay import Replay
-from .serve import _log_status, _run_until_stopped, positive_number
+from .node import run_until_stopped
+from .serve import log_status, positive_number
 
 log = logging.getLogger("wamt")
 
@@ -42,9 +43,9 @@ def run(args: argparse.Namespace) -> int:
     adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]
     cells = replay.cells()
     runner = Runner(Node("root", world, rate_hz), cells, [a.send for a in adapters], clock,
-                    on_status=None if args.fast else _log_status)
+                    on_status=None if args.fast else log_status)
     log.info("replaying %s: %d cells, %d frames over %.1f s", args.file, len(cells), replay.span.records,
              replay.span.duration_s)
-    asyncio.run(_run_until_stopped(runner, adapters, replay.span.duration_s + 2.0 / rate_hz))
+    asyncio.run(run_until_stopped(runner.run, adapters, replay.span.duration_s + 2.0 / rate_hz))
     log.info("replayed; %d frames superseded before they were read", replay.skipped)
     return 0

@@ -83,7 +83,7 @@ def _local_runner(rig: Rig, rate_hz: float, adapters: list[Adapter]) -> Runner:
     cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
     log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
     node = Node("root", rig.world_from_cell(), rate_hz)
-    return Runner(node, cells, [a.send for a in adapters], clock, on_status=_log_status)
+    return Runner(node, cells, [a.send for a in adapters], clock, on_status=log_status)
 
 
 def _tree_root(tree: Tree, rate_hz: float, adapters: list[Adapter]) -> TreeNode:
@@ -92,10 +92,5 @@ def _tree_root(tree: Tree, rate_hz: float, adapters: list[Adapter]) -> TreeNode:
     return TreeNode(tree, tree.root.name, sinks=[a.send for a in adapters], rate_hz=rate_hz)
 
 
-def _log_status(status: Status) -> None:
+def log_status(status: Status) -> None:
     log.info("%s", status.line())
-
-
-async def _run_until_stopped(runner: Runner, adapters: list[Adapter], duration_s: float | None) -> None:
-    """Run ``runner`` with the adapters until stopped (see :func:`wamt.cli.node.run_until_stopped`)."""
-    await run_until_stopped(runner.run, adapters, duration_s)
