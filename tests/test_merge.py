@@ -21,7 +21,7 @@ def views(x, conf, weights=None, rot=None, rot_conf=None):
     rotations = np.tile(quaternion.IDENTITY, (1, n, 1, 1)) if rot is None else np.asarray(rot)[None, :, None]
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
     rc = conf if rot_conf is None else np.asarray(rot_conf, dtype=float)
-    return Views(pos, rotations, conf[None, :, None], rc[None, :, None], w[None, :, None])
+    return Views.of_poses(pos, rotations, conf[None, :, None], rc[None, :, None], w[None, :, None])
 
 
 def test_single_value_of_highest_confidence_is_returned_unchanged():
@@ -98,10 +98,10 @@ def test_people_and_joints_are_merged_independently():
     w = rng.integers(1, 4, size=(n_people, n_views, n_joints)).astype(float)
     pos[conf == 0] = np.nan
     rot[conf == 0] = np.nan
-    whole = merge_paper(Views(pos, rot, conf, conf, w))
+    whole = merge_paper(Views.of_poses(pos, rot, conf, conf, w))
     for p in range(n_people):
         for j in (0, 7, 23):
-            one = merge_paper(Views(pos[p:p + 1, :, j:j + 1], rot[p:p + 1, :, j:j + 1],
+            one = merge_paper(Views.of_poses(pos[p:p + 1, :, j:j + 1], rot[p:p + 1, :, j:j + 1],
                                     conf[p:p + 1, :, j:j + 1], conf[p:p + 1, :, j:j + 1],
                                     w[p:p + 1, :, j:j + 1]))
             np.testing.assert_array_equal(whole.positions[p, j], one.positions[0, 0])

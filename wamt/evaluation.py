@@ -129,7 +129,7 @@ def _run(
     clock = VirtualClock(EPOCH_S)
     outputs: list[tuple[float, Frame]] = []
     arrivals: list[tuple[float, Frame]] = []
-    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy)
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models())
     runner = Runner(
         node, sim.cells, [lambda f: outputs.append((clock.now(), f))], clock,
         taps=[lambda f: arrivals.append((clock.now(), f))],
@@ -146,7 +146,7 @@ def _replay(scenario: Scenario, strategy: merge.Strategy, arrivals: list[tuple[f
     merges alone.
     """
     rig = scenario.rig
-    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy)
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models())
     outputs: list[tuple[float, Frame]] = []
     k = 0
     while k < len(arrivals):

@@ -1,7 +1,8 @@
 """Merge strategies: many views of each person -> one most probable pose per person.
 
-A strategy is a function ``Views -> Merged``, vectorised over people and joints; the only loop a strategy
-may have is over the (few) views.
+A strategy is a callable ``Views -> Merged``, vectorised over people and joints; the only loop a strategy
+may have is over the (few) views. A strategy may keep state from merge to merge (filters, per-view
+decisions), so a node makes its own from a factory in :data:`STRATEGIES`.
 """
 
 from __future__ import annotations
@@ -19,11 +20,16 @@ __all__ = ["Views", "Merged", "Strategy", "STRATEGIES", "merge_paper", "strategy
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Views:
-    """The world-frame observations of ``people`` persons by ``views`` cells.
+    """The world-frame observations of ``people`` persons by ``views`` cells, at merge time ``time``.
 
     positions: (people, views, joints, 3) metres; rotations: (people, views, joints, 4) xyzw;
     position_confidence, rotation_confidence, weights: (people, views, joints). A view that does not
     see a person has confidence 0 there (values NaN).
+    person_ids: (people,) global ids; view_cells: the cell of each view; local_ids: (people, views)
+    the cell's own user id, -1 where the view does not see the person; view_times: (views,) the frames'
+    timestamps, seconds; sensor_positions: (views, 3) world metres; noise_m, noise_per_m2: (views,) the
+    sensor model's position noise (see :class:`wamt.sensor.SensorModel`). Sensor fields are NaN for a
+    cell with no single sensor behind it (a node below).
     """
 
     positions: np.ndarray
@@ -31,6 +37,34 @@ class Views:
     position_confidence: np.ndarray
     rotation_confidence: np.ndarray
     weights: np.ndarray
+    person_ids: np.ndarray
+    view_cells: tuple[str, ...]
+    local_ids: np.ndarray
+    view_times: np.ndarray
+    sensor_positions: np.ndarray
+    noise_m: np.ndarray
+    noise_per_m2: np.ndarray
+    time: float
+
+    @classmethod
+    def of_poses(
+        cls,
+        positions: np.ndarray,
+        rotations: np.ndarray,
+        position_confidence: np.ndarray,
+        rotation_confidence: np.ndarray,
+        weights: np.ndarray,
+        time: float = 0.0,
+    ) -> Views:
+        """Views of known poses alone: people 0.., views "0".. that saw everyone, no sensor model."""
+        n_people, n_views = positions.shape[:2]
+        return cls(
+            positions, rotations, position_confidence, rotation_confidence, weights,
+            person_ids=np.arange(n_people), view_cells=tuple(str(v) for v in range(n_views)),
+            local_ids=np.tile(np.arange(n_people)[:, None], (1, n_views)),
+            view_times=np.full(n_views, time), sensor_positions=np.full((n_views, 3), np.nan),
+            noise_m=np.full(n_views, np.nan), noise_per_m2=np.full(n_views, np.nan), time=time,
+        )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -92,12 +126,18 @@ def merge_paper(views: Views) -> Merged:
     return Merged(positions, rotations, pconf, rconf, weights)
 
 
-STRATEGIES: Mapping[str, Strategy] = MappingProxyType({"paper": merge_paper})
+def _paper() -> Strategy:
+    return merge_paper
+
+
+#: Factories of the built-in strategies, by name.
+STRATEGIES: Mapping[str, Callable[[], Strategy]] = MappingProxyType({"paper": _paper})
 
 
 def strategy(name: str) -> Strategy:
-    """The merge strategy of that name; KeyError lists the known ones."""
+    """A new strategy of that name; KeyError lists the known ones."""
     try:
-        return STRATEGIES[name]
+        factory = STRATEGIES[name]
     except KeyError:
         raise KeyError(f"unknown merge strategy {name!r}; strategies are: {', '.join(STRATEGIES)}") from None
+    return factory()

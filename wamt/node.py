@@ -19,6 +19,7 @@ from .identity import IdentityTracker
 from .joints import N_JOINTS
 from .merge import Strategy, Views, merge_paper
 from .pose import Frame
+from .sensor import SensorModel
 
 __all__ = ["Node", "NodeStats"]
 
@@ -56,6 +57,7 @@ class Node:
     world_from_cell: Mapping[str, Transform]
     rate_hz: float
     strategy: Strategy = merge_paper
+    sensors: Mapping[str, SensorModel] = field(default_factory=dict)
     identities: IdentityTracker = field(default_factory=IdentityTracker)
     stats: NodeStats = field(default_factory=NodeStats)
     _latest: dict[str, _Latest] = field(default_factory=dict)
@@ -128,7 +130,7 @@ class Node:
         people = np.unique(np.concatenate(ids_per_frame)) if frames else np.zeros(0, np.int64)
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
-        views = _gather(frames, ids_per_frame, people)
+        views = self._gather(frames, ids_per_frame, people, now)
         m = self.strategy(views)
         return Frame(
             cell=self.name,
@@ -143,19 +145,36 @@ class Node:
         )
 
 
-def _gather(frames: list[Frame], ids_per_frame: list[np.ndarray], people: np.ndarray) -> Views:
-    """Arrange the frames' users as (people, views, joints, ...) with confidence 0 where unseen."""
-    n_people, n_views = people.size, len(frames)
-    positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
-    rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
-    pconf = np.zeros((n_people, n_views, N_JOINTS))
-    rconf = np.zeros((n_people, n_views, N_JOINTS))
-    weights = np.zeros((n_people, n_views, N_JOINTS))
-    for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
-        rows = np.searchsorted(people, ids)
-        positions[rows, v] = frame.positions
-        rotations[rows, v] = frame.rotations
-        pconf[rows, v] = frame.position_confidence
-        rconf[rows, v] = frame.rotation_confidence
-        weights[rows, v] = frame.weights
-    return Views(positions, rotations, pconf, rconf, weights)
+    def _gather(
+        self, frames: list[Frame], ids_per_frame: list[np.ndarray], people: np.ndarray, now: float
+    ) -> Views:
+        """Arrange the frames' users as (people, views, joints, ...) with confidence 0 where unseen."""
+        n_people, n_views = people.size, len(frames)
+        positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
+        rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
+        pconf = np.zeros((n_people, n_views, N_JOINTS))
+        rconf = np.zeros((n_people, n_views, N_JOINTS))
+        weights = np.zeros((n_people, n_views, N_JOINTS))
+        local_ids = np.full((n_people, n_views), -1, dtype=np.int64)
+        for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
+            rows = np.searchsorted(people, ids)
+            positions[rows, v] = frame.positions
+            rotations[rows, v] = frame.rotations
+            pconf[rows, v] = frame.position_confidence
+            rconf[rows, v] = frame.rotation_confidence
+            weights[rows, v] = frame.weights
+            local_ids[rows, v] = frame.user_ids
+        cells = tuple(f.cell for f in frames)
+        models = [self.sensors.get(c) for c in cells]
+        return Views(
+            positions, rotations, pconf, rconf, weights,
+            person_ids=people, view_cells=cells, local_ids=local_ids,
+            view_times=np.array([f.timestamp for f in frames]),
+            sensor_positions=np.stack([
+                self.world_from_cell[c].translation if m is not None else np.full(3, np.nan)
+                for c, m in zip(cells, models)
+            ]),
+            noise_m=np.array([np.nan if m is None else m.noise_m for m in models]),
+            noise_per_m2=np.array([np.nan if m is None else m.noise_per_m2 for m in models]),
+            time=now,
+        )

@@ -44,7 +44,7 @@ from typing import Any
 
 from .calibration import Transform, resolve_chain
 from .errors import ConfigError
-from .sensor import SENSOR_MODELS
+from .sensor import SENSOR_MODELS, SensorModel, sensor_model
 from .validate import (
     Key,
     any_number,
@@ -134,6 +134,10 @@ class Rig:
         """world_from_cell of every cell, following the placement chains to the master."""
         links = {c.name: (c.relative_to, c.reference_from_cell()) for c in self.cells}
         return resolve_chain(links, self.master)
+
+    def sensor_models(self) -> dict[str, SensorModel]:
+        """The sensor model behind every cell, for the merge's noise model."""
+        return {c.name: sensor_model(c.model) for c in self.cells}
 
 
 def load_rig(path: Path, motion_dirs: tuple[Path, ...] = ()) -> Rig:
