@@ -15,7 +15,7 @@ from wamt.sources.openni import openni_directories
 
 SCRIPT = textwrap.dedent("""
     import json, os, sys
-    from wamt.sources import SourceError
+    from wamt.errors import SourceError
     from wamt.sources.openni import NiteCell, OpenNIDevice
     device = OpenNIDevice(sys.argv[1] or None, [sys.argv[2]]).open()
     report = {"uri": device.uri_opened, "frames": device.depth_frames(3)}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["WamtError", "ConfigError", "AdapterError", "FrameError", "worth_logging"]
+__all__ = ["WamtError", "ConfigError", "AdapterError", "FrameError", "SourceError", "worth_logging"]
 
 
 class WamtError(Exception):
@@ -19,6 +19,10 @@ class AdapterError(WamtError):
 
 class FrameError(WamtError):
     """Pose data from outside (a cell, a file, the network) has the wrong shape, type or range."""
+
+
+class SourceError(WamtError):
+    """A source cannot start or goes away: a missing library, device or file, an unplugged port."""
 
 
 def worth_logging(count: int) -> bool:

@@ -27,7 +27,8 @@ class Views:
     see a person has confidence 0 there (values NaN).
     person_ids: (people,) global ids; view_cells: the cell of each view; local_ids: (people, views)
     the cell's own user id, -1 where the view does not see the person; view_times: (views,) the frames'
-    timestamps, seconds; sensor_positions: (views, 3) world metres; noise_m, noise_per_m2: (views,) the
+    timestamps, seconds; sensor_positions: (views, 3) world metres; sensor_axes: (views, 3) unit view
+    directions, world; noise_m, noise_per_m2: (views,) the
     sensor model's position noise (see :class:`wamt.sensor.SensorModel`). Sensor fields are NaN for a
     cell with no single sensor behind it (a node below).
     """
@@ -42,6 +43,7 @@ class Views:
     local_ids: np.ndarray
     view_times: np.ndarray
     sensor_positions: np.ndarray
+    sensor_axes: np.ndarray
     noise_m: np.ndarray
     noise_per_m2: np.ndarray
     time: float
@@ -63,6 +65,7 @@ class Views:
             person_ids=np.arange(n_people), view_cells=tuple(str(v) for v in range(n_views)),
             local_ids=np.tile(np.arange(n_people)[:, None], (1, n_views)),
             view_times=np.full(n_views, time), sensor_positions=np.full((n_views, 3), np.nan),
+            sensor_axes=np.full((n_views, 3), np.nan),
             noise_m=np.full(n_views, np.nan), noise_per_m2=np.full(n_views, np.nan), time=time,
         )
 
@@ -130,8 +133,15 @@ def _paper() -> Strategy:
     return merge_paper
 
 
+def _wamt() -> Strategy:
+    # wamt.fusion builds on this module's Views and Merged, so it is imported when first asked for.
+    from .fusion import WamtFusion
+
+    return WamtFusion()
+
+
 #: Factories of the built-in strategies, by name.
-STRATEGIES: Mapping[str, Callable[[], Strategy]] = MappingProxyType({"paper": _paper})
+STRATEGIES: Mapping[str, Callable[[], Strategy]] = MappingProxyType({"paper": _paper, "wamt": _wamt})
 
 
 def strategy(name: str) -> Strategy:

@@ -13,6 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
+from . import quaternion
 from .calibration import Transform, transform_frame
 from .errors import FrameError
 from .identity import IdentityTracker
@@ -24,6 +25,7 @@ from .sensor import SensorModel
 __all__ = ["Node", "NodeStats"]
 
 DEADLINE_PERIODS = 1.5
+_VIEW_AXIS = np.array([0.0, 0.0, 1.0])
 VALID_PERIODS = 2.0
 
 
@@ -172,6 +174,11 @@ class Node:
             view_times=np.array([f.timestamp for f in frames]),
             sensor_positions=np.stack([
                 self.world_from_cell[c].translation if m is not None else np.full(3, np.nan)
+                for c, m in zip(cells, models)
+            ]),
+            sensor_axes=np.stack([
+                quaternion.rotate(self.world_from_cell[c].rotation, _VIEW_AXIS) if m is not None
+                else np.full(3, np.nan)
                 for c, m in zip(cells, models)
             ]),
             noise_m=np.array([np.nan if m is None else m.noise_m for m in models]),

@@ -23,8 +23,10 @@ VERB_MODULES = (
     "adapters",
     "eval",
     "record",
+    "import_",
     "replay",
     "export",
+    "bench",
 )
 
 log = logging.getLogger("wamt")

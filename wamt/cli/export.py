@@ -23,7 +23,7 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "one file per person, OUT with '-person<ID>' before the suffix; --csv OUT writes one table.",
         epilog="example: wamt export walk.wamtrec --bvh walk.bvh",
     )
-    export.add_argument("file", metavar="FILE", help="a recording made by 'wamt record'")
+    export.add_argument("file", metavar="FILE", help="a recording made by 'wamt record' or 'wamt import'")
     target = export.add_mutually_exclusive_group(required=True)
     target.add_argument("--bvh", metavar="OUT", type=Path, help="BVH files, one per person")
     target.add_argument("--csv", metavar="OUT", type=Path, help="a CSV table of every fused joint")

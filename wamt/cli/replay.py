@@ -26,7 +26,7 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "possible, re-fusing them with the recording's calibration or another rig's.",
         epilog="example: wamt replay walk.wamtrec --adapter osc",
     )
-    replay.add_argument("file", metavar="FILE", help="a recording made by 'wamt record'")
+    replay.add_argument("file", metavar="FILE", help="a recording made by 'wamt record' or 'wamt import'")
     replay.add_argument("--config", metavar="RIG", help="fuse with this rig's calibration instead")
     replay.add_argument("--adapter", action="append", default=[], metavar="NAME[:KEY=VALUE,...]",
                         help="an output adapter with its options, repeatable (see 'wamt adapters')")

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import SourceError
 from ..pose import Frame
-from . import SourceError
 from .nite import nite_users_to_frame
 
 __all__ = ["OpenNIDevice", "NiteCell", "openni_directories"]

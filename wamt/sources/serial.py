@@ -20,10 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FrameError
+from ..errors import FrameError, SourceError
 from ..joints import N_JOINTS
 from ..pose import Frame
-from . import SourceError
 from .drops import Drops
 
 __all__ = ["SerialCell", "parse_line", "checksum", "MAX_LINE_BYTES", "Sample"]

@@ -1,0 +1,336 @@
+"""Strategy ``wamt``: quality-weighted, robust, mirror-aware, time-aligned and filtered per-joint fusion.
+
+Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[merge]`` table), so that
+``wamt eval`` can show what each one is worth:
+
+1. *unmirror*: a tracker that sees a person from behind reports left and right swapped. A view is taken
+   to be mirrored when its labels disagree with where the person's toes point, with the way the person
+   walks, and with the previous fused pose; the decision has hysteresis per cell and user.
+2. *time_align*: views are brought to the newest view's time with the person's fused velocity.
+3. *quality_weights*: each view weighs by the inverse of its expected variance: the sensor model's noise
+   at that distance, larger off the sensor's axis and for inferred joints.
+4. *reject_outliers*: a view further from the predicted pose than a few of its standard deviations is
+   left out, unless every view is.
+5. *filter*: a constant-velocity Kalman filter per joint (or a One Euro filter), which also bridges short
+   gaps with its prediction, reported with a low confidence.
+6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
+   pose's bones to those lengths.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import quaternion
+from .joints import MIRROR, N_JOINTS, PARENTS, joint_index
+from .merge import Merged, Views
+from .temporal import JointFilter, make_filter
+
+__all__ = ["FusionSettings", "WamtFusion", "PersonProfile"]
+
+_UP = np.array([0.0, 1.0, 0.0])
+_HALF_TURN = quaternion.from_axis_angle(_UP, math.pi)
+_LEFT = np.array([joint_index(n) for n in ("left_hip", "left_shoulder")])
+_RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
+_ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
+_FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
+_LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+_WAIST = joint_index("waist")
+_BONE_CHILD = np.flatnonzero(PARENTS >= 0)
+_BONE_PARENT = PARENTS[_BONE_CHILD]
+# Noise assumed for a view with no sensor model (a node below), metres per axis.
+_UNKNOWN_NOISE_M = 0.03
+# Fixed per-joint offsets of skeleton trackers (metres per axis): they do not average out over time,
+# only across views, so they bound how close to a view a good fused pose can be expected to lie.
+_TRACKER_OFFSET_M = 0.025
+_INFERRED_NOISE_FACTOR = 3.0
+_MAX_SPEED_M_S = 4.0
+# Weights of the mirror cues: toes, walking direction, previous fused pose.
+_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25])
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """Which parts of the fusion run, and their parameters."""
+
+    unmirror: bool = True
+    time_align: bool = True
+    quality_weights: bool = True
+    reject_outliers: bool = True
+    outlier_sigmas: float = 3.5
+    filter: str = "kalman"
+    kalman_acceleration_m_s2: float = 5.0
+    one_euro_min_cutoff_hz: float = 1.5
+    one_euro_beta_s_m: float = 4.0
+    bridge_s: float = 0.5
+    skeleton_profile: bool = True
+    profile_seconds: float = 2.0
+    forget_after_s: float = 2.0
+
+
+@dataclass
+class PersonProfile:
+    """A person's skeleton, learned from their first confident seconds: bone lengths (bones,) metres."""
+
+    samples: list[np.ndarray] = field(default_factory=list)
+    started_s: float | None = None
+    bone_lengths_m: np.ndarray | None = None
+
+
+@dataclass
+class _Person:
+    filter: JointFilter
+    last_s: float
+    profile: PersonProfile = field(default_factory=PersonProfile)
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        """(3,) the filtered velocity of the waist, zero while unknown, at most a sprinter's."""
+        v = np.nan_to_num(self.filter.predict(1.0)[_WAIST] - self.filter.predict(0.0)[_WAIST])
+        speed = float(np.linalg.norm(v))
+        return v if speed <= _MAX_SPEED_M_S else v * (_MAX_SPEED_M_S / speed)
+
+
+@dataclass
+class _ViewState:
+    score: float
+    mirrored: bool
+    last_s: float
+
+
+class WamtFusion:
+    """The ``wamt`` strategy: keeps per-person filters and per-view mirror decisions between merges."""
+
+    def __init__(self, settings: FusionSettings | None = None) -> None:
+        self.settings = settings or FusionSettings()
+        self._people: dict[int, _Person] = {}
+        self._views: dict[tuple[str, int], _ViewState] = {}
+
+    @property
+    def profiles(self) -> dict[int, PersonProfile]:
+        """The skeleton profile of every person being tracked, by global id (to hand down the tree)."""
+        return {pid: p.profile for pid, p in self._people.items()}
+
+    def __call__(self, views: Views) -> Merged:
+        s = self.settings
+        now = float(np.max(views.view_times)) if views.view_times.size else views.time
+        self._forget(now)
+        people = [self._people.get(int(pid)) for pid in views.person_ids]
+        positions, rotations = views.positions, views.rotations
+        pconf, rconf = views.position_confidence, views.rotation_confidence
+        if s.unmirror:
+            mirrored = self._mirrored(views, people, now)
+            positions, rotations, pconf, rconf = _unmirror(mirrored, positions, rotations, pconf, rconf)
+        if s.time_align:
+            positions = _align(positions, views.view_times, now, people)
+        variance = _variance(views, positions, pconf, s.quality_weights)
+        predicted = np.stack([_predicted(p, now) for p in people])
+        keep = pconf > 0
+        if s.reject_outliers:
+            keep &= _consistent(positions, variance, predicted, keep, s.outlier_sigmas)
+        fused, fused_var, fused_conf, count = _weighted_mean(positions, variance, pconf, keep, views.weights)
+        fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, variance)
+        fused, fused_conf = self._filter(views.person_ids, people, fused, fused_var, fused_conf, now)
+        if s.skeleton_profile:
+            fused = self._hold_bones(views.person_ids, fused, fused_conf, now)
+        return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
+
+    def _forget(self, now: float) -> None:
+        horizon = now - self.settings.forget_after_s
+        self._people = {k: p for k, p in self._people.items() if p.last_s >= horizon}
+        self._views = {k: v for k, v in self._views.items() if v.last_s >= horizon}
+
+    def _mirrored(self, views: Views, people: list[_Person | None], now: float) -> np.ndarray:
+        """(people, views) bool: which views report a person with left and right swapped."""
+        evidence = _mirror_evidence(views, people, now)
+        seen = views.local_ids >= 0
+        mirrored = np.zeros(seen.shape, dtype=bool)
+        for p, v in zip(*np.nonzero(seen)):
+            key = (views.view_cells[v], int(views.local_ids[p, v]))
+            state = self._views.get(key)
+            score = evidence[p, v] if state is None else 0.3 * state.score + 0.7 * evidence[p, v]
+            was = False if state is None else state.mirrored
+            # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
+            now_mirrored = score < 0.2 if was else score < -0.2
+            self._views[key] = _ViewState(score, now_mirrored, now)
+            mirrored[p, v] = now_mirrored
+        return mirrored
+
+    def _filter(
+        self, ids: np.ndarray, people: list[_Person | None], fused: np.ndarray, var: np.ndarray,
+        conf: np.ndarray, now: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        s = self.settings
+        out = fused.copy()
+        out_conf = conf.copy()
+        for k, (pid, person) in enumerate(zip(ids, people)):
+            if person is None:
+                person = _Person(make_filter(s), now)
+                self._people[int(pid)] = person
+            out[k], bridged = person.filter.update(fused[k], var[k], now - person.last_s, s.bridge_s)
+            out_conf[k] = np.where(bridged, 0.25, conf[k])
+            person.last_s = now
+        return out, out_conf
+
+    def _hold_bones(self, ids: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
+        out = fused.copy()
+        for k, pid in enumerate(ids):
+            profile = self._people[int(pid)].profile
+            if profile.bone_lengths_m is None:
+                _learn(profile, fused[k], conf[k], now, self.settings.profile_seconds)
+            else:
+                out[k] = _hold_bone_lengths(fused[k], profile.bone_lengths_m)
+        return out
+
+
+def _mirror_evidence(views: Views, people: list[_Person | None], now: float) -> np.ndarray:
+    """(people, views) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped."""
+    pos = views.positions
+    across = np.nanmean(pos[:, :, _LEFT] - pos[:, :, _RIGHT], axis=2)
+    facing = np.stack((-across[..., 2], across[..., 0]), axis=-1)
+    toes = np.nanmean(pos[:, :, _FEET] - pos[:, :, _ANKLES], axis=2)[..., [0, 2]]
+    cues = [_cosine(facing, toes)]
+    velocity = np.stack([np.zeros(2) if p is None else p.velocity_m_s[[0, 2]] for p in people])
+    walking = np.linalg.norm(velocity, axis=-1, keepdims=True) > 0.4
+    cues.append(np.where(walking, _cosine(facing, np.broadcast_to(velocity[:, None], facing.shape)), np.nan))
+    previous = np.stack([_predicted(p, now) for p in people])[:, None]
+    as_is = np.nanmean(np.linalg.norm(pos[:, :, _LIMBS] - previous[:, :, _LIMBS], axis=-1), axis=-1)
+    swapped = np.nanmean(np.linalg.norm(pos[:, :, MIRROR[_LIMBS]] - previous[:, :, _LIMBS], axis=-1), axis=-1)
+    cues.append(2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6))
+    stacked = np.clip(np.stack(cues), -1.0, 1.0)
+    # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
+    # faces. The previous pose counts least, since it carries any earlier mistake forward.
+    weights = np.where(np.isfinite(stacked), _CUE_WEIGHTS[:, None, None], 0.0)
+    total = weights.sum(axis=0)
+    return np.where(total > 0, np.nansum(stacked * weights, axis=0) / np.maximum(total, 1e-9), 0.0)
+
+
+def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    norms = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    return np.sum(a * b, axis=-1) / np.where(norms > 1e-9, norms, np.nan)
+
+
+def _unmirror(
+    mirrored: np.ndarray, pos: np.ndarray, rot: np.ndarray, pconf: np.ndarray, rconf: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    if not mirrored.any():
+        return pos, rot, pconf, rconf
+    m = mirrored[..., None]
+    unturned = quaternion.multiply(quaternion.conjugate(_HALF_TURN), rot[:, :, MIRROR])
+    return (
+        np.where(m[..., None], pos[:, :, MIRROR], pos),
+        np.where(m[..., None], unturned, rot),
+        np.where(m, pconf[:, :, MIRROR], pconf),
+        np.where(m, rconf[:, :, MIRROR], rconf),
+    )
+
+
+def _align(pos: np.ndarray, times: np.ndarray, now: float, people: list[_Person | None]) -> np.ndarray:
+    """Move each view forward to ``now`` along the person's fused velocity (at most 0.2 s)."""
+    velocity = np.stack([np.zeros(3) if p is None else p.velocity_m_s for p in people])
+    age = np.clip(now - times, 0.0, 0.2)
+    return pos + velocity[:, None, None, :] * age[None, :, None, None]
+
+
+def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, quality: bool) -> np.ndarray:
+    """(people, views, joints) expected variance per axis of each view's joint, metres squared."""
+    if not quality:
+        return np.where(conf > 0, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
+    offset = pos - views.sensor_positions[None, :, None, :]
+    depth = np.linalg.norm(offset, axis=-1)
+    cos_axis = np.sum(offset * views.sensor_axes[None, :, None, :], axis=-1) / np.maximum(depth, 1e-6)
+    sigma = views.noise_m[None, :, None] + views.noise_per_m2[None, :, None] * depth**2
+    # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
+    sigma = sigma * (1.0 + 2.0 * (1.0 - np.clip(cos_axis, 0.0, 1.0)))
+    sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
+    sigma = np.where(conf < 1.0, sigma * _INFERRED_NOISE_FACTOR, sigma)
+    variance = sigma**2 + _TRACKER_OFFSET_M**2
+    variance = variance / np.maximum(views.weights, 1e-9)
+    return np.where(conf > 0, variance, np.inf)
+
+
+def _predicted(person: _Person | None, now: float) -> np.ndarray:
+    """(joints, 3) where the person's joints should be now, NaN when unknown."""
+    if person is None:
+        return np.full((N_JOINTS, 3), np.nan)
+    return person.filter.predict(now - person.last_s)
+
+
+def _consistent(
+    pos: np.ndarray, var: np.ndarray, predicted: np.ndarray, keep: np.ndarray, sigmas: float
+) -> np.ndarray:
+    """(people, views, joints) bool: views close enough to the prediction (all, where no view is)."""
+    reference = np.where(np.isfinite(predicted)[:, None], predicted[:, None], np.nan)
+    fallback, _, _, _ = _weighted_mean(pos, var, keep.astype(float), keep, np.ones(keep.shape))
+    reference = np.where(np.isfinite(reference), reference, fallback[:, None])
+    distance = np.linalg.norm(pos - reference, axis=-1)
+    gate = sigmas * np.sqrt(3.0 * (var + 0.05**2))
+    close = keep & (distance <= gate)
+    nobody = ~close.any(axis=1, keepdims=True)
+    return close | (nobody & keep)
+
+
+def _weighted_mean(
+    pos: np.ndarray, var: np.ndarray, conf: np.ndarray, keep: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse-variance mean over views: positions (P, J, 3), variance (P, J), confidence, sensor count."""
+    w = np.where(keep, 1.0 / var, 0.0)
+    total = w.sum(axis=1)
+    safe = np.where(total > 0, total, 1.0)
+    mean = np.einsum("pvj,pvjk->pjk", w, np.nan_to_num(pos)) / safe[..., None]
+    mean = np.where((total > 0)[..., None], mean, np.nan)
+    confidence = np.where(keep, conf, 0.0).max(axis=1)
+    count = np.where(keep, weights, 0.0).sum(axis=1)
+    return mean, np.where(total > 0, 1.0 / safe, np.inf), confidence, count
+
+
+def _mean_rotations(
+    rot: np.ndarray, conf: np.ndarray, keep: np.ndarray, var: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence."""
+    usable = keep & (conf > 0) & np.isfinite(rot).all(axis=-1)
+    w = np.where(usable, 1.0 / var, 0.0)
+    anchor_view = np.argmax(w, axis=1)
+    anchor = np.take_along_axis(np.nan_to_num(rot), anchor_view[:, None, :, None], axis=1)
+    q = np.nan_to_num(rot)
+    q = np.where(np.sum(q * anchor, axis=-1, keepdims=True) < 0, -q, q)
+    total = np.einsum("pvj,pvjk->pjk", w, q)
+    norm = np.linalg.norm(total, axis=-1, keepdims=True)
+    has = norm[..., 0] > 1e-9
+    mean = np.where(has[..., None], total / np.where(norm > 1e-9, norm, 1.0), np.nan)
+    return mean, np.where(usable, conf, 0.0).max(axis=1)
+
+
+def _learn(profile: PersonProfile, pose: np.ndarray, conf: np.ndarray, now: float, seconds: float) -> None:
+    lengths = np.linalg.norm(pose[_BONE_CHILD] - pose[_BONE_PARENT], axis=-1)
+    seen = (conf[_BONE_CHILD] >= 1.0) & (conf[_BONE_PARENT] >= 1.0)
+    profile.samples.append(np.where(seen, lengths, np.nan))
+    if profile.started_s is None:
+        profile.started_s = now
+    if now - profile.started_s >= seconds:
+        learned = np.nanmedian(np.stack(profile.samples), axis=0)
+        if np.all(np.isfinite(learned)):
+            profile.bone_lengths_m = learned
+            profile.samples = []
+
+
+def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
+    """Move the ends of every bone towards its profile length, half each, a few rounds at once."""
+    out = pose.copy()
+    valid = np.isfinite(out[_BONE_CHILD]).all(axis=-1) & np.isfinite(out[_BONE_PARENT]).all(axis=-1)
+    for _ in range(iterations):
+        bone = out[_BONE_CHILD] - out[_BONE_PARENT]
+        length = np.linalg.norm(bone, axis=-1)
+        stretch = np.where(valid & (length > 1e-6), (length - lengths) / np.maximum(length, 1e-6), 0.0)
+        shift = np.where(valid[:, None], 0.5 * bone * stretch[:, None], 0.0)
+        moves = np.zeros_like(out)
+        counts = np.zeros(N_JOINTS)
+        np.add.at(moves, _BONE_CHILD, -shift)
+        np.add.at(moves, _BONE_PARENT, shift)
+        np.add.at(counts, _BONE_CHILD, valid)
+        np.add.at(counts, _BONE_PARENT, valid)
+        out = out + moves / np.maximum(counts, 1.0)[:, None]
+    return out
