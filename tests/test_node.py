@@ -8,6 +8,7 @@ import pytest
 from wamt import quaternion
 from wamt.calibration import Transform
 from wamt.errors import FrameError
+from wamt.identity import IdentityParams, IdentityTracker
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.node import Node
 from wamt.pose import Frame
@@ -39,7 +40,9 @@ def frame(cell, t, *people, seq=1):
 
 
 def node(*cells, **offsets):
-    return Node("root", {c: Transform(quaternion.IDENTITY, offsets.get(c, np.zeros(3))) for c in cells}, RATE)
+    """A node over these cells, reporting people from their first merge on (no confirmation wait)."""
+    placements = {c: Transform(quaternion.IDENTITY, offsets.get(c, np.zeros(3))) for c in cells}
+    return Node("root", placements, RATE, identities=IdentityTracker(IdentityParams(confirm_after=1)))
 
 
 def test_merges_once_every_tracking_cell_has_delivered():

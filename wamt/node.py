@@ -130,6 +130,7 @@ class Node:
     def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
         ids_per_frame = self.identities.assign(frames, now)
         people = np.unique(np.concatenate(ids_per_frame)) if frames else np.zeros(0, np.int64)
+        people = people[people >= 0]
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
         views = self._gather(frames, ids_per_frame, people, now)
@@ -159,13 +160,14 @@ class Node:
         weights = np.zeros((n_people, n_views, N_JOINTS))
         local_ids = np.full((n_people, n_views), -1, dtype=np.int64)
         for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
-            rows = np.searchsorted(people, ids)
-            positions[rows, v] = frame.positions
-            rotations[rows, v] = frame.rotations
-            pconf[rows, v] = frame.position_confidence
-            rconf[rows, v] = frame.rotation_confidence
-            weights[rows, v] = frame.weights
-            local_ids[rows, v] = frame.user_ids
+            users = np.flatnonzero(ids >= 0)
+            rows = np.searchsorted(people, ids[users])
+            positions[rows, v] = frame.positions[users]
+            rotations[rows, v] = frame.rotations[users]
+            pconf[rows, v] = frame.position_confidence[users]
+            rconf[rows, v] = frame.rotation_confidence[users]
+            weights[rows, v] = frame.weights[users]
+            local_ids[rows, v] = frame.user_ids[users]
         cells = tuple(f.cell for f in frames)
         models = [self.sensors.get(c) for c in cells]
         return Views(
