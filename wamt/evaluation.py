@@ -242,14 +242,15 @@ def _best_single(scenario: Scenario, run: _Run, truth: _Truth) -> EvalTrace:
     latest: dict[str, tuple[float, Frame]] = {}
     arrivals = iter(run.arrivals)
     pending = next(arrivals, None)
-    chosen: list[Frame] = []
+    chosen: list[tuple[float, Frame]] = []
     for emitted, _ in run.outputs:
         while pending is not None and pending[0] <= emitted:
             latest[pending[1].cell] = (pending[0], transform_frame(pending[1], world_from[pending[1].cell]))
             pending = next(arrivals, None)
         views = [f for t, f in latest.values() if t >= emitted - valid_s and not f.is_empty]
-        chosen.append(_closest_views(views, truth))
-    return _trace("best-single", chosen, [e for e, _ in run.outputs], truth)
+        chosen.append((emitted, _closest_views(views, truth)))
+    chosen = _advancing(chosen)
+    return _trace("best-single", [f for _, f in chosen], [e for e, _ in chosen], truth)
 
 
 def _closest_views(views: list[Frame], truth: _Truth) -> Frame:

@@ -30,7 +30,7 @@ class IdentityParams:
     keep_bonus_m: float = 0.3
     confirm_after: int = 3
     lost_after_s: float = 0.5
-    reidentify_m: float = 1.0
+    reidentify_m: float = 1.5
     forget_after_s: float = 3.0
     max_speed_m_s: float = 3.0
 
@@ -56,8 +56,9 @@ class _Person:
     last_seen: float
     hits: int = 1
 
-    def predicted(self, now: float) -> np.ndarray:
-        return self.centre + self.velocity * max(0.0, now - self.last_seen)
+    def predicted(self, now: float, horizon_s: float) -> np.ndarray:
+        # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
+        return self.centre + self.velocity * min(max(0.0, now - self.last_seen), horizon_s)
 
 
 @dataclass
@@ -73,7 +74,7 @@ class IdentityTracker:
         """Global id (users,) int64 for each frame's users, in the order of ``frames``; -1 for users who
         are not yet confirmed people (they are left out of the merge)."""
         self._forget(now)
-        predicted = {gid: p.predicted(now) for gid, p in self._people.items()}
+        predicted = {gid: p.predicted(now, self.params.lost_after_s) for gid, p in self._people.items()}
         seen: dict[int, list[np.ndarray]] = {}
         result = []
         for frame in frames:
