@@ -85,13 +85,15 @@ class _Person:
     filter: JointFilter
     last_s: float
     profile: PersonProfile = field(default_factory=PersonProfile)
+    velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    @property
-    def velocity_m_s(self) -> np.ndarray:
-        """(3,) the filtered velocity of the waist, zero while unknown, at most a sprinter's."""
+    def follow(self) -> None:
+        """Smooth the waist's filtered velocity (at most a sprinter's): views moved along a velocity
+        that answers quickly to them would feed back into it."""
         v = np.nan_to_num(self.filter.predict(1.0)[_WAIST] - self.filter.predict(0.0)[_WAIST])
         speed = float(np.linalg.norm(v))
-        return v if speed <= _MAX_SPEED_M_S else v * (_MAX_SPEED_M_S / speed)
+        v = v if speed <= _MAX_SPEED_M_S else v * (_MAX_SPEED_M_S / speed)
+        self.velocity_m_s = 0.85 * self.velocity_m_s + 0.15 * v
 
 
 @dataclass
@@ -172,6 +174,7 @@ class WamtFusion:
                 self._people[int(pid)] = person
             out[k], bridged = person.filter.update(fused[k], var[k], now - person.last_s, s.bridge_s)
             out_conf[k] = np.where(bridged, 0.25, conf[k])
+            person.follow()
             person.last_s = now
         return out, out_conf
 
@@ -189,16 +192,16 @@ class WamtFusion:
 def _mirror_evidence(views: Views, people: list[_Person | None], now: float) -> np.ndarray:
     """(people, views) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped."""
     pos = views.positions
-    across = np.nanmean(pos[:, :, _LEFT] - pos[:, :, _RIGHT], axis=2)
+    across = _nanmean(pos[:, :, _LEFT] - pos[:, :, _RIGHT], axis=2)
     facing = np.stack((-across[..., 2], across[..., 0]), axis=-1)
-    toes = np.nanmean(pos[:, :, _FEET] - pos[:, :, _ANKLES], axis=2)[..., [0, 2]]
+    toes = _nanmean(pos[:, :, _FEET] - pos[:, :, _ANKLES], axis=2)[..., [0, 2]]
     cues = [_cosine(facing, toes)]
     velocity = np.stack([np.zeros(2) if p is None else p.velocity_m_s[[0, 2]] for p in people])
     walking = np.linalg.norm(velocity, axis=-1, keepdims=True) > 0.4
     cues.append(np.where(walking, _cosine(facing, np.broadcast_to(velocity[:, None], facing.shape)), np.nan))
     previous = np.stack([_predicted(p, now) for p in people])[:, None]
-    as_is = np.nanmean(np.linalg.norm(pos[:, :, _LIMBS] - previous[:, :, _LIMBS], axis=-1), axis=-1)
-    swapped = np.nanmean(np.linalg.norm(pos[:, :, MIRROR[_LIMBS]] - previous[:, :, _LIMBS], axis=-1), axis=-1)
+    as_is = _nanmean(np.linalg.norm(pos[:, :, _LIMBS] - previous[:, :, _LIMBS], axis=-1), axis=-1)
+    swapped = _nanmean(np.linalg.norm(pos[:, :, MIRROR[_LIMBS]] - previous[:, :, _LIMBS], axis=-1), axis=-1)
     cues.append(2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6))
     stacked = np.clip(np.stack(cues), -1.0, 1.0)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
@@ -206,6 +209,14 @@ def _mirror_evidence(views: Views, people: list[_Person | None], now: float) -> 
     weights = np.where(np.isfinite(stacked), _CUE_WEIGHTS[:, None, None], 0.0)
     total = weights.sum(axis=0)
     return np.where(total > 0, np.nansum(stacked * weights, axis=0) / np.maximum(total, 1e-9), 0.0)
+
+
+def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
+    """Mean over ``axis`` of the finite values, NaN where there are none (without numpy's warning)."""
+    finite = np.isfinite(values)
+    count = finite.sum(axis=axis)
+    total = np.where(finite, values, 0.0).sum(axis=axis)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -311,16 +322,20 @@ def _learn(profile: PersonProfile, pose: np.ndarray, conf: np.ndarray, now: floa
     if profile.started_s is None:
         profile.started_s = now
     if now - profile.started_s >= seconds:
-        learned = np.nanmedian(np.stack(profile.samples), axis=0)
-        if np.all(np.isfinite(learned)):
-            profile.bone_lengths_m = learned
-            profile.samples = []
+        # Bones never seen confidently stay free (NaN); the rest take their median length.
+        samples = np.stack(profile.samples)
+        known = np.isfinite(samples).any(axis=0)
+        lengths = np.full(known.shape, np.nan)
+        lengths[known] = np.nanmedian(samples[:, known], axis=0)
+        profile.bone_lengths_m = lengths
+        profile.samples = []
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
     """Move the ends of every bone towards its profile length, half each, a few rounds at once."""
     out = pose.copy()
     valid = np.isfinite(out[_BONE_CHILD]).all(axis=-1) & np.isfinite(out[_BONE_PARENT]).all(axis=-1)
+    valid &= np.isfinite(lengths)
     for _ in range(iterations):
         bone = out[_BONE_CHILD] - out[_BONE_PARENT]
         length = np.linalg.norm(bone, axis=-1)

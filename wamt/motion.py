@@ -26,6 +26,9 @@ _EY = np.array([0.0, 1.0, 0.0])
 # Samples of the gait per stride: forward kinematics of one pose costs ~2 ms, interpolating a table
 # ~30 us, and at this density interpolation moves a joint by well under a millimetre.
 _CYCLE_SAMPLES = 360
+# How long a walker takes to turn round, and how many path samples set the heading in between.
+_TURN_S = 0.8
+_TURN_SAMPLES = 9
 
 
 @runtime_checkable
@@ -94,8 +97,20 @@ class GaitMotion:
         direction = (a - b) if backwards else (b - a)
         return a + frac * (b - a), math.atan2(direction[0], direction[1])
 
+    def heading_at(self, t_s: float) -> float:
+        """Heading (radians about +Y) at ``t_s``, turning smoothly through corners and reversals.
+
+        A walker turns round over about ``_TURN_S`` rather than in an instant: the heading is the mean of
+        the path's direction over that window (unwrapped, so a reversal becomes a half turn).
+        """
+        # The walk starts at t = 0 facing along the path, not half way through a turn.
+        times = np.maximum(t_s + np.linspace(-0.5, 0.5, _TURN_SAMPLES) * _TURN_S, 0.0)
+        angles = np.unwrap([self.place_at(float(t))[1] for t in times])
+        return float(np.mean(angles))
+
     def pose_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        xz, heading = self.place_at(t_s)
+        xz, _ = self.place_at(t_s)
+        heading = self.heading_at(t_s)
         phase = float(np.mod(self._gait.phase_at(t_s), 1.0))
         positions, rotations = _interpolate(*self._cycle, phase * _CYCLE_SAMPLES)
         turn = _yaw(heading)

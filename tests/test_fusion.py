@@ -1,0 +1,203 @@
+"""The parts of strategy ``wamt`` on constructed cases, and its advantage over the paper on a scenario."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wamt import quaternion
+from wamt.errors import ConfigError
+from wamt.evaluation import evaluate
+from wamt.fusion import FusionSettings, WamtFusion
+from wamt.joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
+from wamt.merge import Views
+from wamt.metrics import score
+from wamt.scenario import load_scenario
+from wamt.temporal import make_filter
+
+HAND, LEFT_HAND = joint_index("right_hand"), joint_index("left_hand")
+WAIST = joint_index("waist")
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def standing(waist=(0.0, 1.0, 2.0), heading_deg=180.0) -> np.ndarray:
+    """(joints, 3) the rest pose turned to face heading_deg (180: towards -Z), waist at ``waist``."""
+    turn = quaternion.from_axis_angle(UP, math.radians(heading_deg))
+
+    def place(j: int) -> np.ndarray:
+        base = np.asarray(waist, float) if PARENTS[j] < 0 else place(PARENTS[j])
+        return base + quaternion.rotate(turn, REST_OFFSETS_M[j])
+
+    return np.stack([place(j) for j in range(N_JOINTS)])
+
+
+def views(poses, sensors, conf=None, times=None, t=0.0, local_ids=None) -> Views:
+    """One person seen by len(poses) views from sensors at ``sensors`` (views, 3), Kinect-v1-like noise."""
+    pos = np.stack(poses)[None]
+    n_views = pos.shape[1]
+    c = np.ones((1, n_views, N_JOINTS)) if conf is None else np.asarray(conf, float).reshape(1, n_views, -1)
+    c = np.broadcast_to(c, (1, n_views, N_JOINTS)).copy()
+    pos = np.where(c[..., None] > 0, pos, np.nan)
+    rot = np.where(c[..., None] > 0, np.tile(quaternion.IDENTITY, (1, n_views, N_JOINTS, 1)), np.nan)
+    sensors = np.asarray(sensors, float)
+    axes = np.tile([0.0, 0.0, 1.0], (n_views, 1))
+    return Views(
+        pos, rot, c, c.copy(), (c > 0).astype(float),
+        person_ids=np.array([1]), view_cells=tuple(f"c{v}" for v in range(n_views)),
+        local_ids=np.ones((1, n_views), dtype=np.int64) if local_ids is None else np.asarray(local_ids),
+        view_times=np.full(n_views, t) if times is None else np.asarray(times, float),
+        sensor_positions=sensors, sensor_axes=axes,
+        noise_m=np.full(n_views, 0.008), noise_per_m2=np.full(n_views, 0.0025), time=t,
+    )
+
+
+def plain(**changes) -> FusionSettings:
+    """Settings with every part off except those named."""
+    off = dict(unmirror=False, time_align=False, quality_weights=False, reject_outliers=False,
+               filter="none", skeleton_profile=False)
+    return FusionSettings(**{**off, **changes})
+
+
+def test_a_near_view_weighs_more_than_a_far_one():
+    truth = standing()
+    near, far = truth.copy(), truth.copy()
+    near[HAND] += [0.05, 0.0, 0.0]
+    far[HAND] -= [0.05, 0.0, 0.0]
+    sensors = [[0.0, 1.0, 1.0], [0.0, 1.0, 5.5]]
+    fused = WamtFusion(plain(quality_weights=True))(views([near, far], sensors))
+    assert fused.positions[0, HAND, 0] > truth[HAND, 0] + 0.02
+    even = WamtFusion(plain())(views([near, far], sensors))
+    assert even.positions[0, HAND, 0] == pytest.approx(truth[HAND, 0], abs=1e-9)
+
+
+def test_a_view_far_from_the_consensus_is_left_out():
+    truth = standing()
+    good = [truth + d for d in ([0.01, 0, 0], [-0.01, 0, 0], [0, 0.01, 0])]
+    bad = truth.copy()
+    bad[HAND] += [0.8, 0.0, 0.0]
+    sensors = [[x, 1.0, 0.0] for x in (-1.0, 0.0, 1.0, 2.0)]
+    robust = WamtFusion(plain(reject_outliers=True))(views([*good, bad], sensors))
+    naive = WamtFusion(plain())(views([*good, bad], sensors))
+    assert np.linalg.norm(robust.positions[0, HAND] - truth[HAND]) < 0.02
+    assert np.linalg.norm(naive.positions[0, HAND] - truth[HAND]) > 0.15
+    assert robust.weights[0, HAND] == 3.0
+
+
+def test_inferred_values_are_used_when_nothing_better_exists_and_say_so():
+    truth = standing()
+    conf = np.ones((2, N_JOINTS))
+    conf[:, HAND] = 0.5
+    fused = WamtFusion(FusionSettings())(views([truth, truth], [[0, 1, 0], [1, 1, 0]], conf=conf))
+    assert fused.position_confidence[0, HAND] == 0.5
+    assert np.all(np.isfinite(fused.positions[0, HAND]))
+    assert fused.position_confidence[0, WAIST] == 1.0
+
+
+def test_a_mirrored_view_is_detected_and_undone():
+    # The person faces -Z (towards the sensor at z = 0); the sensor at z = 4 sees the back and swaps sides.
+    truth = standing(heading_deg=180.0)
+    mirrored = truth[MIRROR]
+    sensors = [[0.0, 1.0, 0.0], [0.0, 1.0, 4.0]]
+    fusion = WamtFusion(plain(unmirror=True))
+    for k in range(5):
+        fused = fusion(views([truth, mirrored], sensors, t=k / 30))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
+    naive = WamtFusion(plain())(views([truth, mirrored], sensors))
+    assert np.linalg.norm(naive.positions[0, LEFT_HAND] - truth[LEFT_HAND]) > 0.5
+
+
+def test_a_single_noisy_toe_reading_does_not_flip_a_view():
+    truth = standing(heading_deg=180.0)
+    fusion = WamtFusion(plain(unmirror=True))
+    sensors = [[0.0, 1.0, 0.0]]
+    for k in range(10):
+        fusion(views([truth], sensors, t=k / 30))
+    odd = truth.copy()
+    foot, ankle = joint_index("left_foot"), joint_index("left_ankle")
+    odd[foot] = odd[ankle] - (odd[foot] - odd[ankle])
+    fused = fusion(views([odd], sensors, t=10 / 30))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
+
+
+def test_an_old_view_is_brought_forward_with_the_person_s_motion():
+    fusion = WamtFusion(plain(time_align=True, filter="kalman"))
+    sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]
+    for k in range(60):
+        t = k / 30
+        pose = standing(waist=(t * 1.0, 1.0, 2.0))
+        stale = standing(waist=((t - 0.1) * 1.0, 1.0, 2.0))
+        fused = fusion(views([pose, stale], sensors, times=[t, t - 0.1], t=t))
+    assert fused.positions[0, WAIST, 0] == pytest.approx(59 / 30, abs=0.02)
+    unaligned = WamtFusion(plain(filter="kalman"))
+    for k in range(60):
+        t = k / 30
+        pose = standing(waist=(t * 1.0, 1.0, 2.0))
+        stale = standing(waist=((t - 0.1) * 1.0, 1.0, 2.0))
+        late = unaligned(views([pose, stale], sensors, times=[t, t - 0.1], t=t))
+    assert late.positions[0, WAIST, 0] < 59 / 30 - 0.03
+
+
+@pytest.mark.parametrize("name, most", [("kalman", 0.85), ("one-euro", 0.6)])
+def test_the_filters_smooth_jitter(name, most):
+    rng = np.random.default_rng(2)
+    truth = standing()
+    fusion = WamtFusion(plain(filter=name))
+    out = []
+    for k in range(120):
+        noisy = truth + rng.normal(scale=0.02, size=truth.shape)
+        out.append(fusion(views([noisy], [[0, 1, 0]], t=k / 30)).positions[0, HAND])
+    assert np.std(np.array(out[30:]), axis=0).max() < most * 0.02
+
+
+def test_the_filter_bridges_short_gaps_only():
+    truth = standing()
+    fusion = WamtFusion(plain(filter="kalman", bridge_s=0.2))
+    for k in range(90):
+        fusion(views([truth], [[0, 1, 0]], t=k / 30))
+    conf = np.ones((1, N_JOINTS))
+    conf[0, HAND] = 0.0
+    bridged = fusion(views([truth], [[0, 1, 0]], conf=conf, t=90 / 30))
+    assert bridged.position_confidence[0, HAND] == 0.25 and np.isfinite(bridged.positions[0, HAND]).all()
+    for k in range(91, 100):
+        gone = fusion(views([truth], [[0, 1, 0]], conf=conf, t=k / 30))
+    assert gone.position_confidence[0, HAND] == 0.0 or not np.isfinite(gone.positions[0, HAND]).all()
+
+
+def test_bones_are_held_to_the_learned_profile():
+    truth = standing()
+    fusion = WamtFusion(plain(skeleton_profile=True, profile_seconds=0.5))
+    for k in range(20):
+        fusion(views([truth], [[0, 1, 0]], t=k / 30))
+    profile = fusion.profiles[1].bone_lengths_m
+    assert profile is not None
+    stretched = truth.copy()
+    elbow, wrist = joint_index("left_elbow"), joint_index("left_wrist")
+    stretched[wrist] += (truth[wrist] - truth[elbow]) * 0.3
+    fused = fusion(views([stretched], [[0, 1, 0]], t=1.0))
+    true_length = np.linalg.norm(truth[wrist] - truth[elbow])
+    raw_length = np.linalg.norm(stretched[wrist] - stretched[elbow])
+    fused_length = np.linalg.norm(fused.positions[0, wrist] - fused.positions[0, elbow])
+    assert abs(fused_length - true_length) < 0.5 * abs(raw_length - true_length)
+
+
+def test_an_unknown_filter_is_a_config_error_naming_the_choices():
+    with pytest.raises(ConfigError, match="kalman"):
+        make_filter(dataclasses.replace(FusionSettings(), filter="wiener"))
+
+
+def test_wamt_beats_the_paper_where_a_sensor_sees_the_back(motion_dir: Path):
+    scenario = load_scenario("back-facing", (motion_dir,))
+    scenario = dataclasses.replace(scenario, duration_s=20.0)
+    traces, _ = evaluate(scenario, ["paper", "wamt"])
+    results = {t.strategy: score(t) for t in traces}
+    paper, wamt = results["paper"], results["wamt"]
+    assert wamt["mpjpe_mm_multiview"] < 0.7 * paper["mpjpe_mm_multiview"]
+    assert wamt["mpjpe_mm"] < paper["mpjpe_mm"]
+    assert paper["lr_swap_rate"] > 0.1 > 0.02 > wamt["lr_swap_rate"]
+    assert wamt["completeness"] >= 0.99
+    assert wamt["jitter_mm_s2"] < 0.6 * paper["jitter_mm_s2"]
+    assert wamt["id_switches"] == 0
