@@ -1,0 +1,99 @@
+"""Global identities: hand-over between cells, people passing close by, leaving and coming back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wamt import quaternion
+from wamt.identity import IdentityParams, IdentityTracker
+from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
+from wamt.pose import Frame
+
+DT = 1 / 30
+
+
+def rest_pose(waist) -> np.ndarray:
+    def place(j: int) -> np.ndarray:
+        return (np.asarray(waist, float) if PARENTS[j] < 0 else place(PARENTS[j])) + REST_OFFSETS_M[j]
+
+    return np.stack([place(j) for j in range(N_JOINTS)])
+
+
+def frame(cell: str, t: float, users: dict[int, tuple[float, float]]) -> Frame:
+    """A cell's frame with one user per local id, waist at floor position (x, z)."""
+    if not users:
+        return Frame.empty(cell, t, 0)
+    ids = np.array(sorted(users))
+    return Frame.from_arrays(
+        cell, t, 0, ids,
+        np.stack([rest_pose((users[u][0], 1.0, users[u][1])) for u in ids]),
+        np.tile(quaternion.IDENTITY, (len(ids), N_JOINTS, 1)),
+        np.ones((len(ids), N_JOINTS)),
+    )
+
+
+def run(tracker: IdentityTracker, steps) -> list[list[np.ndarray]]:
+    """Assign every step's frames; steps: [(t, [frame, ...]), ...]."""
+    return [tracker.assign(frames, t) for t, frames in steps]
+
+
+def test_people_are_reported_once_confirmed():
+    tracker = IdentityTracker(IdentityParams(confirm_after=3))
+    out = run(tracker, [(k * DT, [frame("a", k * DT, {7: (0.0, 2.0)})]) for k in range(4)])
+    assert [ids[0].tolist() for ids in out] == [[-1], [-1], [1], [1]]
+
+
+def test_a_walker_keeps_one_id_from_one_cell_into_the_next():
+    tracker = IdentityTracker()
+    steps = []
+    for k in range(150):
+        t, x = k * DT, -2.0 + k * DT * 1.0
+        frames = []
+        if x < 0.5:
+            frames.append(frame("left", t, {3: (x, 2.5)}))
+        if x > -0.5:
+            frames.append(frame("right", t, {9: (x + 0.02, 2.5)}))
+        steps.append((t, frames))
+    ids = {int(g) for assigned in run(tracker, steps) for a in assigned for g in a if g >= 0}
+    assert ids == {1}
+
+
+def test_two_people_passing_close_keep_their_ids():
+    tracker = IdentityTracker()
+    steps = []
+    for k in range(120):
+        t = k * DT
+        a = (-2.0 + t * 1.0, 2.0)
+        b = (2.0 - t * 1.0, 2.25)
+        steps.append((t, [frame("a", t, {1: a, 2: b}), frame("b", t, {5: b, 6: a})]))
+    out = run(tracker, steps)
+    first = out[5]
+    for assigned in out[5:]:
+        assert assigned[0].tolist() == first[0].tolist()
+        assert assigned[1].tolist() == first[1].tolist()
+    assert first[0][0] != first[0][1]
+
+
+def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
+    tracker = IdentityTracker()
+    steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
+    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, 40)]
+    steps += [(k * DT, [frame("a", k * DT, {2: (0.4, 2.0)})]) for k in range(40, 45)]
+    out = run(tracker, steps)
+    assert out[9][0].tolist() == [1] and out[-1][0].tolist() == [1]
+
+
+def test_someone_new_far_away_is_a_new_person():
+    tracker = IdentityTracker()
+    steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
+    steps += [(k * DT, [frame("a", k * DT, {2: (4.0, 2.0)})]) for k in range(10, 16)]
+    out = run(tracker, steps)
+    assert out[-1][0].tolist() == [2]
+
+
+def test_a_forgotten_person_is_not_reidentified():
+    tracker = IdentityTracker(IdentityParams(forget_after_s=0.5))
+    steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
+    steps += [(2.0 + k * DT, [frame("a", 2.0 + k * DT, {2: (0.0, 2.0)})]) for k in range(5)]
+    out = run(tracker, steps)
+    assert out[-1][0].tolist() == [2]
