@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from wamt.fusion import FusionSettings, WamtFusion
 from wamt.joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.merge import Views
 from wamt.metrics import score
+from wamt.rig import load_rig
 from wamt.scenario import load_scenario
 from wamt.temporal import make_filter
 
@@ -201,3 +203,43 @@ def test_wamt_beats_the_paper_where_a_sensor_sees_the_back(motion_dir: Path):
     assert wamt["completeness"] >= 0.99
     assert wamt["jitter_mm_s2"] < 0.6 * paper["jitter_mm_s2"]
     assert wamt["id_switches"] == 0
+
+
+RIG = """
+[rig]
+name = "t"
+master = "a"
+[[cell]]
+name = "a"
+[cell.placement]
+"""
+
+
+def test_the_merge_table_of_a_rig_chooses_the_strategy_and_its_parts(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text(RIG + '[merge]\nstrategy = "wamt"\n[merge.wamt]\nunmirror = false\nfilter = "one-euro"\n')
+    merge = load_rig(path).merge
+    assert merge.strategy == "wamt" and merge.fusion.unmirror is False and merge.fusion.filter == "one-euro"
+    assert isinstance(merge.make(), WamtFusion) and merge.make().settings.unmirror is False
+    assert load_rig(_write(tmp_path, RIG)).merge.strategy == "wamt"
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ('[merge]\nstrategy = "best"\n', "merge.strategy: unknown merge strategy 'best'"),
+        ('[merge.wamt]\nunmirrror = true\n', "merge.wamt.unmirrror: unknown key"),
+        ('[merge.wamt]\nfilter = "wiener"\n', "merge.wamt.filter: unknown filter 'wiener'"),
+        ('[merge.wamt]\noutlier_sigmas = -1\n', "merge.wamt.outlier_sigmas: expected a number >= 0"),
+        ('[merge.wamt]\nunmirror = 1\n', "merge.wamt.unmirror: expected true or false"),
+    ],
+)
+def test_a_broken_merge_table_names_the_key(tmp_path, table, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_rig(_write(tmp_path, RIG + table))
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    return path

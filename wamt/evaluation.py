@@ -106,9 +106,9 @@ def evaluate(
     first: _Run | None = None
     for name in strategies:
         if first is None:
-            run = first = _run(scenario, merge.strategy(name), name, progress)
+            run = first = _run(scenario, scenario.rig.merge.make(name), name, progress)
         else:
-            run = _replay(scenario, merge.strategy(name), first.arrivals)
+            run = _replay(scenario, scenario.rig.merge.make(name), first.arrivals)
         traces.append(_trace(name, [f for _, f in run.outputs], [e for e, _ in run.outputs], truth))
         if progress is not None:
             progress(name, 1.0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -129,25 +129,25 @@ def merge_paper(views: Views) -> Merged:
     return Merged(positions, rotations, pconf, rconf, weights)
 
 
-def _paper() -> Strategy:
+def _paper(settings: Any = None) -> Strategy:
     return merge_paper
 
 
-def _wamt() -> Strategy:
+def _wamt(settings: Any = None) -> Strategy:
     # wamt.fusion builds on this module's Views and Merged, so it is imported when first asked for.
     from .fusion import WamtFusion
 
-    return WamtFusion()
+    return WamtFusion(settings)
 
 
-#: Factories of the built-in strategies, by name.
-STRATEGIES: Mapping[str, Callable[[], Strategy]] = MappingProxyType({"paper": _paper, "wamt": _wamt})
+#: Factories of the built-in strategies, by name; each takes the settings of strategy ``wamt``.
+STRATEGIES: Mapping[str, Callable[..., Strategy]] = MappingProxyType({"paper": _paper, "wamt": _wamt})
 
 
-def strategy(name: str) -> Strategy:
-    """A new strategy of that name; KeyError lists the known ones."""
+def strategy(name: str, settings: Any = None) -> Strategy:
+    """A new strategy of that name (``wamt`` with ``settings``, a FusionSettings, or its defaults)."""
     try:
         factory = STRATEGIES[name]
     except KeyError:
         raise KeyError(f"unknown merge strategy {name!r}; strategies are: {', '.join(STRATEGIES)}") from None
-    return factory()
+    return factory(settings)

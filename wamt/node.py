@@ -13,12 +13,13 @@ from typing import Mapping
 
 import numpy as np
 
-from . import quaternion
+from . import merge, quaternion
 from .calibration import Transform, transform_frame
 from .errors import FrameError
+from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker
 from .joints import N_JOINTS
-from .merge import Strategy, Views, merge_paper
+from .merge import Strategy, Views
 from .pose import Frame
 from .sensor import SensorModel
 
@@ -58,7 +59,7 @@ class Node:
     name: str
     world_from_cell: Mapping[str, Transform]
     rate_hz: float
-    strategy: Strategy = merge_paper
+    strategy: Strategy = field(default_factory=lambda: merge.strategy(DEFAULT_STRATEGY))
     sensors: Mapping[str, SensorModel] = field(default_factory=dict)
     identities: IdentityTracker = field(default_factory=IdentityTracker)
     stats: NodeStats = field(default_factory=NodeStats)

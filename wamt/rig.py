@@ -44,6 +44,7 @@ from typing import Any
 
 from .calibration import Transform, resolve_chain
 from .errors import ConfigError
+from .fusion_config import MergeConfig, parse_merge
 from .sensor import SENSOR_MODELS, SensorModel, sensor_model
 from .validate import (
     Key,
@@ -129,6 +130,7 @@ class Rig:
     seed: int
     cells: tuple[CellConfig, ...]
     people: tuple[PersonConfig, ...]
+    merge: MergeConfig = MergeConfig()
 
     def world_from_cell(self) -> dict[str, Transform]:
         """world_from_cell of every cell, following the placement chains to the master."""
@@ -183,7 +185,7 @@ def _load(path: Path, source: str, motion_dirs: tuple[Path, ...]) -> Rig:
 def _parse_rig(raw: dict[str, Any], root: Key, motion_dirs: tuple[Path, ...]) -> Rig:
     # [[node]] tables describe the node tree (wamt.tree reads them); [scenario] and [[room]] describe
     # an evaluation scenario (wamt.scenario reads them).
-    top = table(raw, root, ("rig", "cell", "person", "node", "scenario", "room"))
+    top = table(raw, root, ("rig", "cell", "person", "merge", "node", "scenario", "room"))
     rig_key = root / "rig"
     rig_keys = ("name", "rate_hz", "master", "seed")
     rig = table(required(top, "rig", rig_key, "a [rig] table"), rig_key, rig_keys)
@@ -203,7 +205,8 @@ def _parse_rig(raw: dict[str, Any], root: Key, motion_dirs: tuple[Path, ...]) ->
         _parse_person(p, (root / "person").at(i), motion_dirs) for i, p in enumerate(raw_people)
     )
     check_unique([p.name for p in people], root / "person", "person")
-    result = Rig(name, root.file, rate_hz, master, seed, cells, people)
+    merge = parse_merge(top.get("merge", {}), root / "merge")
+    result = Rig(name, root.file, rate_hz, master, seed, cells, people, merge)
     try:
         result.world_from_cell()
     except ConfigError as err:
