@@ -86,16 +86,20 @@ class GaitMotion:
 
     def place_at(self, t_s: float) -> tuple[np.ndarray, float]:
         """Floor position (x, z) metres and heading (radians about +Y, 0 = facing +Z) at ``t_s``."""
+        xz, heading = self._places(np.array([t_s], dtype=np.float64))
+        return xz[0], float(heading[0])
+
+    def _places(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Floor positions (T, 2) and headings (T,) along the path at times (T,)."""
         length = self.path_length_m
         travelled = np.mod(self._speed * t_s, 2.0 * length)
         backwards = travelled > length
-        along = 2.0 * length - travelled if backwards else travelled
-        seg = np.searchsorted(self._cumulative, along, side="right") - 1
-        seg = int(np.clip(seg, 0, len(self._points) - 2))
+        along = np.where(backwards, 2.0 * length - travelled, travelled)
+        seg = np.clip(np.searchsorted(self._cumulative, along, side="right") - 1, 0, len(self._points) - 2)
         a, b = self._points[seg], self._points[seg + 1]
         frac = (along - self._cumulative[seg]) / (self._cumulative[seg + 1] - self._cumulative[seg])
-        direction = (a - b) if backwards else (b - a)
-        return a + frac * (b - a), math.atan2(direction[0], direction[1])
+        direction = np.where(backwards[:, None], a - b, b - a)
+        return a + frac[:, None] * (b - a), np.arctan2(direction[:, 0], direction[:, 1])
 
     def heading_at(self, t_s: float) -> float:
         """Heading (radians about +Y) at ``t_s``, turning smoothly through corners and reversals.
@@ -105,8 +109,7 @@ class GaitMotion:
         """
         # The walk starts at t = 0 facing along the path, not half way through a turn.
         times = np.maximum(t_s + np.linspace(-0.5, 0.5, _TURN_SAMPLES) * _TURN_S, 0.0)
-        angles = np.unwrap([self.place_at(float(t))[1] for t in times])
-        return float(np.mean(angles))
+        return float(np.mean(np.unwrap(self._places(times)[1])))
 
     def pose_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         xz, _ = self.place_at(t_s)

@@ -126,7 +126,10 @@ class SimulatedCell:
         pos = self._sensor_from_world.apply_points(truth_p)
         rot = self._sensor_from_world.apply_rotations(truth_q)
         conf, sigma = observe(self.model, pos)
-        hidden = hidden_joints(pos) & (conf > 0)
+        # Only people in view can hide anyone from this sensor.
+        in_view = np.flatnonzero((conf > 0).any(axis=1))
+        hidden = np.zeros(conf.shape, dtype=bool)
+        hidden[in_view] = hidden_joints(pos[in_view]) & (conf[in_view] > 0)
         conf = np.where(hidden, 0.5, conf)
         sigma = np.where(hidden & (sigma > 0), sigma * self.model.inferred_noise_factor, sigma)
         tracked = (conf[:, _TORSO] > 0) & ((conf == 1.0).mean(axis=1) >= MIN_SEEN_FRACTION)
