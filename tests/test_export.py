@@ -7,6 +7,7 @@ import csv
 import numpy as np
 import pytest
 
+from wamt import merge
 from wamt.bvh import load_bvh, parse_bvh, world_pose
 from wamt.calibration import Transform
 from wamt.cli import main
@@ -40,7 +41,8 @@ def _bvh_positions(text: str) -> np.ndarray:
 def test_bvh_of_a_consistent_skeleton_reproduces_its_positions(tmp_path):
     path = tmp_path / "truth.wamtrec"
     _truth_recording(path)
-    tracks = person_tracks(fuse_recording(path))
+    # The paper's merge passes the recorded skeleton through unchanged: the BVH writer alone is tested.
+    tracks = person_tracks(fuse_recording(path, strategy=merge.strategy("paper")))
     assert len(tracks) == 1
     track = tracks[0]
     assert len(track.times) >= 55

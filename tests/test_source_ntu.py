@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 
+from wamt import merge
 from wamt import quaternion as q
 from wamt.cli import main
 from wamt.errors import FrameError, SourceError
@@ -280,13 +281,17 @@ def test_a_two_camera_performance_fuses_into_one_person_matching_the_truth(tmp_p
     assert set(read_header(out).world_from_cell) == {"C001", "C002"}
     assert len(list(read_records(out))) == 2 * N_FRAMES
 
-    merged = fuse_recording(out, world)
+    merged = fuse_recording(out, world, strategy=merge.strategy("paper"))
     # After the last frames the node merges once more at its deadline, from the same (still valid) frames.
     assert len({f.timestamp for f in merged}) == N_FRAMES
+    # A person is reported once the node has seen them in three merges (IdentityParams.confirm_after).
+    assert [f.n_users for f in merged[:2]] == [0, 0]
+    start = merged[0].timestamp
+    merged = merged[2:]
     assert {tuple(f.user_ids.tolist()) for f in merged} == {(merged[0].user_ids[0],)}
     mapped = KINECT_V2.mapped
     for frame in merged:
-        k = round((frame.timestamp - merged[0].timestamp) * NTU_RATE_HZ)
+        k = round((frame.timestamp - start) * NTU_RATE_HZ)
         positions, rotations = _truth(k)
         assert np.all(frame.position_confidence[0, mapped] == 1.0)
         assert np.all(frame.position_confidence[0, ~mapped] == 0.0)

@@ -22,6 +22,7 @@ from . import quaternion as quat
 from .calibration import Transform
 from .clock import VirtualClock
 from .joints import JOINT_NAMES, N_JOINTS, PARENTS, REST_OFFSETS_M, ROOT
+from .merge import Strategy
 from .motion import primary_child, shortest_arc
 from .node import Node
 from .pose import Frame
@@ -45,10 +46,12 @@ def fuse_recording(
     world_from_cell: Mapping[str, Transform] | None = None,
     rate_hz: float | None = None,
     progress: Callable[[int], None] | None = None,
+    strategy: Strategy | None = None,
 ) -> list[Frame]:
     """Every merged frame of the recording, re-fused on a virtual clock (as fast as possible).
 
-    ``world_from_cell`` and ``rate_hz`` default to the recording's own calibration and rate.
+    ``world_from_cell`` and ``rate_hz`` default to the recording's own calibration and rate, the
+    strategy to the node's default.
     """
     clock = VirtualClock()
     replay = Replay(Path(path), clock.now(), progress)
@@ -58,7 +61,8 @@ def fuse_recording(
     if missing:
         raise RecordingError(f"{path}: the rig has no calibration for recorded cells {sorted(missing)}")
     merged: list[Frame] = []
-    runner = Runner(Node("root", calibration, rate), replay.cells(), [merged.append], clock)
+    node = Node("root", calibration, rate) if strategy is None else Node("root", calibration, rate, strategy)
+    runner = Runner(node, replay.cells(), [merged.append], clock)
     asyncio.run(runner.run(replay.span.duration_s + 2.0 / rate))
     return merged
 
