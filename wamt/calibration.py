@@ -48,6 +48,8 @@ class Transform:
         translation.setflags(write=False)
         object.__setattr__(self, "rotation", rotation)
         object.__setattr__(self, "translation", translation)
+        # Points are mapped on every frame of every cell: a matrix product is several times cheaper.
+        object.__setattr__(self, "_matrix_t", quat.to_matrix(rotation).T.copy())
 
     @classmethod
     def identity(cls) -> Transform:
@@ -74,7 +76,7 @@ class Transform:
 
     def apply_points(self, points_m: np.ndarray) -> np.ndarray:
         """Map points (..., 3) metres from child to parent coordinates; NaN stays NaN."""
-        return quat.rotate(self.rotation, points_m) + self.translation
+        return np.asarray(points_m, dtype=np.float64) @ self._matrix_t + self.translation
 
     def apply_rotations(self, rotations: np.ndarray) -> np.ndarray:
         """Map orientations (..., 4) xyzw from child to parent coordinates: q_parent = R * q."""

@@ -13,7 +13,7 @@ from . import merge, quaternion
 from . import node as node_module
 from .calibration import transform_frame
 from .clock import VirtualClock
-from .identity import body_centres
+from .identity import IdentityTracker, body_centres
 from .joints import N_JOINTS, joint_index
 from .node import Node
 from .pose import Frame
@@ -79,11 +79,37 @@ class ScenarioMap:
 
 @dataclass(frozen=True, eq=False)
 class _Run:
-    """What one simulated run produced: output frames with their emission times, and cell frames with
-    their arrival times (both Unix seconds of the virtual clock)."""
+    """What one simulated run produced: output frames with their emission times, cell frames with
+    their arrival times (both Unix seconds of the virtual clock), and the node's identity decisions."""
 
     outputs: list[tuple[float, Frame]]
     arrivals: list[tuple[float, Frame]]
+    identities: list[list[np.ndarray]]
+
+
+class _RecordedIdentities(IdentityTracker):
+    """Identity association that remembers its answers, so that a replay need not work them out again."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.answers: list[list[np.ndarray]] = []
+
+    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
+        ids = super().assign(frames, now)
+        self.answers.append(ids)
+        return ids
+
+
+class _ReplayedIdentities(IdentityTracker):
+    """The answers of a recorded association, in order: identities depend on the cell frames alone,
+    which a replay feeds in exactly as before."""
+
+    def __init__(self, answers: list[list[np.ndarray]]) -> None:
+        super().__init__()
+        self._answers = iter(answers)
+
+    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
+        return next(self._answers)
 
 
 EPOCH_S = 1_700_000_000.0
@@ -108,7 +134,7 @@ def evaluate(
         if first is None:
             run = first = _run(scenario, scenario.rig.merge.make(name), name, progress)
         else:
-            run = _replay(scenario, scenario.rig.merge.make(name), first.arrivals)
+            run = _replay(scenario, scenario.rig.merge.make(name), first)
         traces.append(_trace(name, [f for _, f in run.outputs], [e for e, _ in run.outputs], truth))
         if progress is not None:
             progress(name, 1.0)
@@ -129,24 +155,27 @@ def _run(
     clock = VirtualClock(EPOCH_S)
     outputs: list[tuple[float, Frame]] = []
     arrivals: list[tuple[float, Frame]] = []
-    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models())
+    identities = _RecordedIdentities()
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models(),
+                identities=identities)
     runner = Runner(
         node, sim.cells, [lambda f: outputs.append((clock.now(), f))], clock,
         taps=[lambda f: arrivals.append((clock.now(), f))],
         on_status=None if progress is None else lambda _: progress(name, (clock.now() - EPOCH_S) / duration_s),
     )
     asyncio.run(runner.run(duration_s))
-    return _Run(_advancing(outputs), arrivals)
+    return _Run(_advancing(outputs), arrivals, identities.answers)
 
 
-def _replay(scenario: Scenario, strategy: merge.Strategy, arrivals: list[tuple[float, Frame]]) -> _Run:
+def _replay(scenario: Scenario, strategy: merge.Strategy, first: _Run) -> _Run:
     """Feed the cell frames of an earlier run, at their arrival times, to a node with another strategy.
 
     The simulation is deterministic, so this gives what a run of its own would, for the cost of the
     merges alone.
     """
-    rig = scenario.rig
-    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models())
+    rig, arrivals = scenario.rig, first.arrivals
+    node = Node("root", rig.world_from_cell(), rig.rate_hz, strategy=strategy, sensors=rig.sensor_models(),
+                identities=_ReplayedIdentities(first.identities))
     outputs: list[tuple[float, Frame]] = []
     k = 0
     while k < len(arrivals):
@@ -166,7 +195,7 @@ def _replay(scenario: Scenario, strategy: merge.Strategy, arrivals: list[tuple[f
         merged = node.poll(now)
         if merged is not None:
             outputs.append((now, merged))
-    return _Run(_advancing(outputs), arrivals)
+    return _Run(_advancing(outputs), arrivals, first.identities)
 
 
 def _advancing(outputs: list[tuple[float, Frame]]) -> list[tuple[float, Frame]]:
@@ -185,23 +214,24 @@ class _Truth:
         self.sim = sim
         self.sensor_positions = np.stack([c.world_from_sensor.translation for c in sim.cells])
         self._sensor_from_world = [c.world_from_sensor.inverse() for c in sim.cells]
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cache: dict[float, np.ndarray] = {}
 
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """True positions (P, J, 3), sensor views of each torso (P,), nearest sensor distance (P,)."""
+    def at(self, t: float) -> np.ndarray:
+        """True positions (P, J, 3) at time t."""
         if t not in self._cache:
-            self._cache[t] = self._compute(t)
+            self._cache[t] = self.sim.world.ground_truth(t)[0]
         return self._cache[t]
 
-    def _compute(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        positions, _ = self.sim.world.ground_truth(t)
-        views = np.zeros(positions.shape[0], dtype=np.int64)
+    def views(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For true positions (F, P, J, 3): how many sensors see each torso (F, P), and the distance from
+        it to the nearest sensor (F, P), metres."""
+        torso = positions[..., _TORSO, :]
+        views = np.zeros(torso.shape[:-1], dtype=np.int64)
         for cell, sensor_from_world in zip(self.sim.cells, self._sensor_from_world):
-            local = sensor_from_world.apply_points(positions[:, _TORSO])
-            conf, _ = observe(cell.model, local[:, None, :])
-            views += conf[:, 0] == 1.0
-        distance = np.linalg.norm(positions[:, None, _TORSO] - self.sensor_positions[None], axis=-1).min(axis=1)
-        return positions, views, distance
+            conf, _ = observe(cell.model, sensor_from_world.apply_points(torso))
+            views += conf == 1.0
+        distance = np.linalg.norm(torso[..., None, :] - self.sensor_positions, axis=-1).min(axis=-1)
+        return views, distance
 
 
 def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) -> EvalTrace:
@@ -210,14 +240,13 @@ def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) 
     confidence = np.zeros((n_frames, n_people, N_JOINTS))
     ids = np.full((n_frames, n_people), -1, dtype=np.int64)
     true_p = np.full((n_frames, n_people, N_JOINTS, 3), np.nan)
-    views = np.zeros((n_frames, n_people), dtype=np.int64)
-    nearest = np.full((n_frames, n_people), np.nan)
     for k, frame in enumerate(frames):
-        true_p[k], views[k], nearest[k] = truth.at(frame.timestamp)
+        true_p[k] = truth.at(frame.timestamp)
         rows, cols = _match(true_p[k], frame)
         positions[k, rows] = frame.positions[cols]
         confidence[k, rows] = frame.position_confidence[cols]
         ids[k, rows] = frame.user_ids[cols]
+    views, nearest = truth.views(true_p)
     times = np.array([f.timestamp for f in frames]) - EPOCH_S
     emitted_s = np.asarray(emitted) - EPOCH_S
     return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest)
@@ -256,16 +285,21 @@ def _best_single(scenario: Scenario, run: _Run, truth: _Truth) -> EvalTrace:
 def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
     """One frame holding, for each true person, the view with the lowest mean joint error."""
     if not views:
-        return Frame.empty("best-single", max((f.timestamp for f in views), default=EPOCH_S), 0)
+        return Frame.empty("best-single", EPOCH_S, 0)
     timestamp = max(f.timestamp for f in views)
-    true_p, _, _ = truth.at(timestamp)
+    true_p = truth.at(timestamp)
     best: dict[int, tuple[float, Frame, int]] = {}
     for frame in views:
-        rows, cols = _match(true_p, frame)
-        for person, user in zip(rows, cols):
-            error = np.nanmean(np.linalg.norm(frame.positions[user] - true_p[person], axis=-1))
-            if np.isfinite(error) and (person not in best or error < best[person][0]):
-                best[person] = (error, frame, user)
+        # (users, people) mean joint error of each user as each true person; a view's users are far
+        # enough apart that the nearest true person is the right one.
+        distance = np.linalg.norm(frame.positions[:, None] - true_p[None], axis=-1)
+        seen = np.isfinite(distance)
+        error = np.where(seen, distance, 0.0).sum(axis=-1) / np.maximum(seen.sum(axis=-1), 1)
+        error = np.where(seen.any(axis=-1), error, np.inf)
+        for user, person in enumerate(np.argmin(error, axis=1)):
+            e = error[user, person]
+            if e <= _MATCH_GATE_M and (person not in best or e < best[person][0]):
+                best[int(person)] = (float(e), frame, user)
     if not best:
         return Frame.empty("best-single", timestamp, 0)
     people = sorted(best)
