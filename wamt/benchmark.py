@@ -333,7 +333,14 @@ def run_merge_benchmark(
         for name in STRATEGIES:
             jobs.append((f"{name}, {c} cells x {p} people",
                          lambda name=name, c=c, p=p: measure_fused_frame(name, c, p, budget_s)))
-    cases: list[Case] = []
+    return run_jobs(jobs, progress)
+
+
+def run_jobs(
+    jobs: Sequence[tuple[str, Callable[[], list[Any]]]], progress: Callable[[str, int, int], None] | None
+) -> list[Any]:
+    """Run labelled benchmark jobs in order, telling ``progress(label, done, total)``; their cases."""
+    cases: list[Any] = []
     for done, (label, job) in enumerate(jobs):
         if progress is not None:
             progress(label, done, len(jobs))

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+from .benchmark import run_jobs
 from .errors import WamtError
 from .evaluation import EvalTrace, evaluate
 from .metrics import score
@@ -161,14 +162,7 @@ def run_eval_benchmark(
     for c, p in sizes:
         jobs.append((f"{c} cells x {p} people, {scaling_s:g} s",
                      lambda c=c, p=p: [measure_scaling(base, c, p, scaling_s)]))
-    cases: list[EvalCase] = []
-    for done, (label, job) in enumerate(jobs):
-        if progress is not None:
-            progress(label, done, len(jobs))
-        cases.extend(job())
-    if progress is not None:
-        progress("done", len(jobs), len(jobs))
-    return cases
+    return run_jobs(jobs, progress)
 
 
 # --- output -----------------------------------------------------------------------------------------
