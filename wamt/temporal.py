@@ -35,18 +35,33 @@ class JointFilter(Protocol):
         ...
 
 
-class KalmanFilter:
-    """Constant velocity per joint and axis, with white acceleration noise (m/s^2 per sqrt(s))."""
+class _Tracked:
+    """What both filters keep per joint: position, velocity, and time since the last measurement."""
 
-    def __init__(self, acceleration_m_s2: float) -> None:
-        self.q = acceleration_m_s2**2
+    def __init__(self) -> None:
         self.position = np.full((N_JOINTS, 3), np.nan)
         self.velocity = np.zeros((N_JOINTS, 3))
-        self.covariance = np.zeros((N_JOINTS, 2, 2))
         self.unseen_s = np.full(N_JOINTS, np.inf)
 
     def predict(self, dt: float) -> np.ndarray:
         return self.position + self.velocity * max(dt, 0.0)
+
+    def _settle(self, seen: np.ndarray, bridge_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Give up joints unseen for longer than bridge_s; the positions and which are predictions."""
+        self.unseen_s[seen] = 0.0
+        lost = self.unseen_s > bridge_s
+        self.position[lost] = np.nan
+        self.velocity[lost] = 0.0
+        return self.position.copy(), ~seen & ~lost
+
+
+class KalmanFilter(_Tracked):
+    """Constant velocity per joint and axis, with white acceleration noise (m/s^2 per sqrt(s))."""
+
+    def __init__(self, acceleration_m_s2: float) -> None:
+        super().__init__()
+        self.q = acceleration_m_s2**2
+        self.covariance = np.zeros((N_JOINTS, 2, 2))
 
     def update(
         self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
@@ -59,11 +74,7 @@ class KalmanFilter:
         fresh = seen & ~(np.linalg.norm(measured - self.position, axis=-1) <= RESET_M)
         self._start(fresh, measured, variance)
         self._correct(seen & ~fresh, measured, variance)
-        self.unseen_s[seen] = 0.0
-        lost = self.unseen_s > bridge_s
-        self.position[lost] = np.nan
-        self.velocity[lost] = 0.0
-        return self.position.copy(), ~seen & ~lost
+        return self._settle(seen, bridge_s)
 
     def _start(self, joints: np.ndarray, measured: np.ndarray, variance: np.ndarray) -> None:
         self.position[joints] = measured[joints]
@@ -90,19 +101,14 @@ def _propagate(covariance: np.ndarray, dt: float, q: float) -> np.ndarray:
     return transition @ covariance @ transition.T + noise
 
 
-class OneEuroFilter:
+class OneEuroFilter(_Tracked):
     """Casiez et al.'s One Euro filter: smoothing that loosens as the joint speeds up."""
 
     def __init__(self, min_cutoff_hz: float, beta_s_m: float, derivative_cutoff_hz: float = 1.0) -> None:
+        super().__init__()
         self.min_cutoff_hz = min_cutoff_hz
         self.beta_s_m = beta_s_m
         self.derivative_cutoff_hz = derivative_cutoff_hz
-        self.position = np.full((N_JOINTS, 3), np.nan)
-        self.velocity = np.zeros((N_JOINTS, 3))
-        self.unseen_s = np.full(N_JOINTS, np.inf)
-
-    def predict(self, dt: float) -> np.ndarray:
-        return self.position + self.velocity * max(dt, 0.0)
 
     def update(
         self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
@@ -121,11 +127,7 @@ class OneEuroFilter:
         self.position = np.where((seen & ~known)[:, None], measured, self.position)
         self.velocity = np.where((seen & ~known)[:, None], 0.0, self.velocity)
         self.position = np.where((~seen & known)[:, None], self.position + self.velocity * dt, self.position)
-        self.unseen_s[seen] = 0.0
-        lost = self.unseen_s > bridge_s
-        self.position[lost] = np.nan
-        self.velocity[lost] = 0.0
-        return self.position.copy(), ~seen & ~lost
+        return self._settle(seen, bridge_s)
 
 
 def _smooth(previous: np.ndarray, new: np.ndarray, cutoff_hz: Any, dt: float) -> np.ndarray:
