@@ -83,26 +83,39 @@ class Merged:
 
 
 Strategy = Callable[[Views], Merged]
-Blend = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def _lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return a + (b - a) * t[..., None]
-
-
-def _paper_blend(
-    values: np.ndarray, confidence: np.ndarray, weights: np.ndarray, blend: Blend
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The paper's per-joint rule over the views axis (axis 1).
-
-    Keep only the values of the highest confidence present; the first kept value starts the result and
-    each further one pulls it towards itself by ``w / (sum of weights so far + w)``.
-    values (people, views, joints, D), confidence and weights (people, views, joints)
-    -> values (people, joints, D), confidence (people, joints), weights (people, joints).
-    """
-    n_people, n_views, n_joints, dim = values.shape
+def _highest(confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The highest confidence per (person, joint) over the views, and which views have it (> 0)."""
     best = confidence.max(axis=1, initial=0.0)
-    keep = (confidence == best[:, None, :]) & (best[:, None, :] > 0.0)
+    return best, (confidence == best[:, None, :]) & (best[:, None, :] > 0.0)
+
+
+def _paper_positions(
+    positions: np.ndarray, confidence: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's rule for positions: pulling a running result towards each kept value by
+    ``w / (weights so far + w)`` ends at the kept values' weighted mean, so it is computed as that."""
+    best, keep = _highest(confidence)
+    w = np.where(keep, weights, 0.0)
+    total = w.sum(axis=1)
+    mean = np.einsum("pvj,pvjd->pjd", w, np.where(keep[..., None], positions, 0.0))
+    mean /= np.where(total > 0.0, total, 1.0)[..., None]
+    # Kept values that all weigh nothing: like the running blend, the last one stands.
+    last = keep.shape[1] - 1 - np.argmax(keep[:, ::-1], axis=1)
+    last_value = np.take_along_axis(positions, last[:, None, :, None], axis=1)[:, 0]
+    result = np.where((total > 0.0)[..., None], mean, np.where(keep.any(axis=1)[..., None], last_value, np.nan))
+    return result, best, total
+
+
+def _paper_rotations(
+    values: np.ndarray, confidence: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's rule for rotations: keep the highest confidence; the first kept value starts the
+    result and each further one pulls it towards itself by ``w / (weights so far + w)`` (slerp).
+    values (people, views, joints, 4), confidence and weights (people, views, joints)."""
+    n_people, n_views, n_joints, dim = values.shape
+    best, keep = _highest(confidence)
     result = np.full((n_people, n_joints, dim), np.nan)
     total = np.zeros((n_people, n_joints))
     for v in range(n_views):
@@ -112,20 +125,18 @@ def _paper_blend(
         ratio = np.divide(w, new_total, out=np.zeros_like(w), where=new_total > 0.0)
         first = k & (total == 0.0)
         start = np.where(first[..., None], values[:, v], result)
-        blended = blend(np.where(np.isnan(start), values[:, v], start), values[:, v], ratio)
-        result = np.where((k & ~first)[..., None], blended, start)
+        if (k & ~first).any():
+            blended = quaternion.slerp(np.where(np.isnan(start), values[:, v], start), values[:, v], ratio)
+            start = np.where((k & ~first)[..., None], blended, start)
+        result = start
         total = new_total
-    return result, best, total
+    return result, best
 
 
 def merge_paper(views: Views) -> Merged:
     """Schönauer and Kaufmann (2011): highest confidence only, blended by sensor count."""
-    positions, pconf, weights = _paper_blend(
-        views.positions, views.position_confidence, views.weights, _lerp
-    )
-    rotations, rconf, _ = _paper_blend(
-        views.rotations, views.rotation_confidence, views.weights, quaternion.slerp
-    )
+    positions, pconf, weights = _paper_positions(views.positions, views.position_confidence, views.weights)
+    rotations, rconf = _paper_rotations(views.rotations, views.rotation_confidence, views.weights)
     return Merged(positions, rotations, pconf, rconf, weights)
 
 
