@@ -56,3 +56,13 @@ def motion_dir() -> Path:
     if not (path / "131_01.bvh").is_file():
         _missing(f"CMU motion data in {path.parent.parent.name}/data/motion")
     return path
+
+
+@pytest.fixture
+def oscdump(oscdump_path: str):
+    """oscdump listening on a free port of 127.0.0.1 (see tests/oscpeer.py)."""
+    from oscpeer import OscDump
+
+    dump = OscDump(oscdump_path)
+    yield dump
+    dump.close()

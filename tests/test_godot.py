@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oscpeer import free_udp_port
 
 from frames import as_array, decode, reassemble
 from wamt import quaternion as q
@@ -65,10 +66,6 @@ MIXAMO = {j: "mixamorig_" + MIXAMO_NAMES.get(b, b) for j, b in HUMANOID.items()}
 BONE_TABLES = {"Mannequins": HUMANOID, "Mixamo": MIXAMO}
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_checked(cmd: list[str], timeout: float) -> str:

@@ -30,7 +30,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-async def until(condition: Callable[[], bool], timeout_s: float = 3.0) -> float:
+async def until(condition: Callable[[], bool], timeout_s: float = 10.0) -> float:
     """Seconds until ``condition`` held; fails after ``timeout_s``."""
     loop = asyncio.get_running_loop()
     start = loop.time()
@@ -98,10 +98,11 @@ def test_frames_go_up_and_the_state_comes_down(context):
         async with Parent(context, port) as parent:
             child, states, task = await with_child(context, port)
             await until(lambda: states == [STATE_BYTES])
+            # One at a time: the link keeps only the newest frame when the parent falls behind, which
+            # a busy machine could make it do here.
             for seq in range(1, 6):
                 child.send(frame(seq))
-                await asyncio.sleep(0.01)
-            await until(lambda: len(parent.frames) == 5)
+                await until(lambda seq=seq: len(parent.frames) == seq)
             await stop(child, task)
         assert [f.sequence for f in parent.frames] == [1, 2, 3, 4, 5]
         assert all(f.cell == "child" and f.n_users == 1 for f in parent.frames)

@@ -10,6 +10,7 @@ import sys
 import time
 
 import numpy as np
+from oscpeer import free_udp_port
 from simtools import single_view_median_error_m, unmirrored
 
 from frames import as_array, decode, reassemble
@@ -21,10 +22,6 @@ DURATION_S = 4.0
 RATE_HZ = 30.0
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 

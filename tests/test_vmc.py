@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from test_osc import OscDump
+from oscpeer import OscDump, send_and_read
 
 from frames import make_frame
 from wamt import quaternion as q
@@ -15,23 +15,6 @@ from wamt.adapters.osc import OscAdapter
 from wamt.adapters.vmc import BONES
 from wamt.joints import joint_index
 from wamt.pose import Frame
-
-
-@pytest.fixture
-def oscdump(oscdump_path: str):
-    dump = OscDump(oscdump_path)
-    yield dump
-    dump.close()
-
-
-def send(frame: Frame, dump: OscDump, count: int, **options) -> list:
-    adapter = OscAdapter(port=dump.port, **options)
-    adapter.open()
-    try:
-        adapter.send(frame)
-    finally:
-        adapter.close()
-    return dump.messages(count)
 
 
 def rebuild(bones: dict[str, list[float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -50,7 +33,7 @@ def rebuild(bones: dict[str, list[float]]) -> dict[str, tuple[np.ndarray, np.nda
 @pytest.mark.peer
 def test_bones_sent_rebuild_world_joints_within_a_millimetre(oscdump: OscDump) -> None:
     frame = make_frame(2, seed=11, timestamp=time.time() - 0.2, all_tracked=True)
-    lines = send(frame, oscdump, 3 + len(BONES), profile="vmc")
+    lines = send_and_read(frame, oscdump, 3 + len(BONES), profile="vmc")
     assert [ln.address for ln in lines[:3]] == ["/VMC/Ext/OK", "/VMC/Ext/T", "/VMC/Ext/Root/Pos"]
     assert lines[0].types == "iiii" and lines[0].args == [1, 3, 0, 1]
     assert lines[2].types == "sfffffff"

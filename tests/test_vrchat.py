@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from test_osc import OscDump
+from oscpeer import OscDump, send_and_read
 
 from frames import make_frame
 from wamt import quaternion as q
@@ -16,23 +16,6 @@ from wamt.adapters.vmt import JOINTS as VMT_JOINTS
 from wamt.adapters.vrchat import TRACKERS, euler_zxy_degrees
 from wamt.joints import joint_index
 from wamt.pose import Frame
-
-
-@pytest.fixture
-def oscdump(oscdump_path: str):
-    dump = OscDump(oscdump_path)
-    yield dump
-    dump.close()
-
-
-def send(frame: Frame, dump: OscDump, count: int, **options) -> list:
-    adapter = OscAdapter(port=dump.port, **options)
-    adapter.open()
-    try:
-        adapter.send(frame)
-    finally:
-        adapter.close()
-    return dump.messages(count)
 
 
 def unity_euler(x_deg: float, y_deg: float, z_deg: float) -> np.ndarray:
@@ -52,7 +35,7 @@ def test_euler_angles_compose_back_in_z_x_y_order() -> None:
 @pytest.mark.peer
 def test_vrchat_trackers_and_head_reach_oscdump_with_the_frame_timetag(oscdump: OscDump) -> None:
     frame = make_frame(3, seed=6, timestamp=time.time() - 0.3, all_tracked=True)
-    lines = send(frame, oscdump, 2 * len(TRACKERS), profile="vrchat")
+    lines = send_and_read(frame, oscdump, 2 * len(TRACKERS), profile="vrchat")
     pose = unity_pose(frame, 0)
     expected = {}
     for tracker, joint in TRACKERS:
@@ -72,7 +55,7 @@ def test_vrchat_trackers_and_head_reach_oscdump_with_the_frame_timetag(oscdump: 
 @pytest.mark.peer
 def test_vmt_trackers_reach_oscdump(oscdump: OscDump) -> None:
     frame = make_frame(1, seed=7, timestamp=time.time() - 0.3, all_tracked=True)
-    lines = send(frame, oscdump, len(VMT_JOINTS), profile="vmt")
+    lines = send_and_read(frame, oscdump, len(VMT_JOINTS), profile="vmt")
     pose = unity_pose(frame, 0)
     for index, (line, joint) in enumerate(zip(lines, VMT_JOINTS)):
         assert (line.address, line.types) == ("/VMT/Room/Unity", "iiffffffff")
