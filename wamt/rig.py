@@ -11,6 +11,8 @@ key                                    meaning
 ``[[cell]]``                           one table per cell, at least one
 ``cell.name``                          str, required, unique, ``[A-Za-z0-9_-]+``
 ``cell.source``                        str, default ``"simulated"``; one of :data:`CELL_SOURCES`
+``cell.address``                       where a real source is: ``network`` "HOST:PORT" to listen on,
+                                       ``serial`` the device path, ``openni`` the device URI (optional)
 ``cell.model``                         str, default ``"kinect-v1"``; a key of ``wamt.sensor.SENSOR_MODELS``
 ``cell.node``                          str: the ``[[node]]`` of the tree that owns the cell, default the root
 ``[cell.placement]``                   required table (may be empty)
@@ -76,7 +78,7 @@ __all__ = [
 ]
 
 DEFAULT_RIG = "three-side-by-side"
-CELL_SOURCES: tuple[str, ...] = ("simulated",)
+CELL_SOURCES: tuple[str, ...] = ("simulated", "network", "serial", "openni")
 
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
 _CMU_SCALE_M = 0.056444
@@ -97,6 +99,7 @@ class CellConfig:
     latency_ms: float | None = None
     drop_rate: float | None = None
     clock_offset_ms: float = 0.0
+    address: str | None = None
     node: str | None = None  # the tree node owning the cell (wamt.tree checks it); None: the root
 
     def reference_from_cell(self) -> Transform:
@@ -217,7 +220,7 @@ def _parse_rig(raw: dict[str, Any], root: Key, motion_dirs: tuple[Path, ...]) ->
 def _parse_cell(raw: Any, key: Key) -> CellConfig:
     cell = table(
         raw, key, ("name", "source", "model", "placement", "latency_ms", "drop_rate", "clock_offset_ms",
-                   "node")
+                   "node", "address")
     )
     name = string(required(cell, "name", key / "name", "a string"), key / "name")
     if not _NAME.fullmatch(name):
@@ -242,6 +245,7 @@ def _parse_cell(raw: Any, key: Key) -> CellConfig:
         drop_rate=_optional_number(cell, "drop_rate", key, "a share in [0, 1)", lambda x: 0 <= x < 1),
         clock_offset_ms=number(cell.get("clock_offset_ms", 0.0), key / "clock_offset_ms",
                                "a clock offset in ms", any_number),
+        address=_address(cell, key),
         node=None if "node" not in cell else string(cell["node"], key / "node"),
     )
 
@@ -251,6 +255,21 @@ def _optional_number(
 ) -> float | None:
     return None if name not in table_ else number(table_[name], key / name, expect, ok)
 
+
+
+def _address(cell: Mapping[str, Any], key: Key) -> str | None:
+    source = cell.get("source", "simulated")
+    address = cell.get("address")
+    if address is not None:
+        address = string(address, key / "address")
+    if source in ("network", "serial") and not address:
+        expect = '"HOST:PORT" to listen on' if source == "network" else "the serial device's path"
+        raise (key / "address").error(f"missing for a {source} cell; expected {expect}")
+    if source == "network":
+        host, _, port = str(address).rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise (key / "address").error(f"expected HOST:PORT with a port in 1..65535, got {address!r}")
+    return address
 
 def _with_reference(cell: CellConfig, key: Key, master: str, names: list[str]) -> CellConfig:
     """Check the cell's reference and fill in the default (the master) for non-master cells."""

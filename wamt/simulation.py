@@ -246,6 +246,8 @@ def build_simulation(
     seeds = np.random.SeedSequence(rig.seed).spawn(len(rig.cells))
     cells = []
     for config, seed in zip(rig.cells, seeds):
+        if config.source != "simulated":
+            continue
         rng = np.random.default_rng(seed)
         model = sensor_model(config.model)
         error = Transform.identity() if config.name == rig.master else _rigid_error(rng, *calibration_error)

@@ -8,6 +8,7 @@ import logging
 import math
 
 from ..adapter import Adapter, create_adapter, parse_adapter_spec
+from ..cells import real_cells
 from ..clock import WallClock
 from ..node import Node
 from ..rig import Rig, builtin_rig_names, resolve_rig
@@ -77,13 +78,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _local_runner(rig: Rig, rate_hz: float, adapters: list[Adapter]) -> Runner:
-    """The root node alone, with every cell of the rig simulated in this process."""
+    """The root node alone, with the rig's simulated cells run in this process and its real ones opened."""
     clock = WallClock()
     epoch_s = clock.now()
-    cells = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
+    simulated = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
     log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
+    polled, pushed = real_cells(rig, rate_hz)
     node = Node("root", rig.world_from_cell(), rate_hz, strategy=rig.merge.make(), sensors=rig.sensor_models())
-    return Runner(node, cells, [a.send for a in adapters], clock, on_status=log_status)
+    return Runner(node, [*simulated, *polled], [a.send for a in adapters], clock, on_status=log_status,
+                  push_cells=pushed)
 
 
 def _tree_root(tree: Tree, rate_hz: float, adapters: list[Adapter]) -> TreeNode:
