@@ -132,9 +132,9 @@ def evaluate(
     first: _Run | None = None
     for name in strategies:
         if first is None:
-            run = first = _run(scenario, scenario.rig.merge.make(name), name, progress)
+            run = first = _run(scenario, scenario.rig.make_strategy(name), name, progress)
         else:
-            run = _replay(scenario, scenario.rig.merge.make(name), first)
+            run = _replay(scenario, scenario.rig.make_strategy(name), first)
         traces.append(_trace(name, [f for _, f in run.outputs], [e for e, _ in run.outputs], truth))
         if progress is not None:
             progress(name, 1.0)

@@ -15,6 +15,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
    gaps with its prediction, reported with a low confidence.
 6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
    pose's bones to those lengths.
+7. *refine_calibration*: each cell's calibration error against the reference cell (the rig's master)
+   is learned from the joints both see, and undone (:mod:`wamt.refinement`).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 from . import quaternion
 from .joints import MIRROR, N_JOINTS, PARENTS, joint_index
 from .merge import Merged, Views
+from .refinement import CalibrationRefiner
 from .temporal import JointFilter, make_filter
 
 __all__ = ["FusionSettings", "WamtFusion", "PersonProfile"]
@@ -68,6 +71,7 @@ class FusionSettings:
     bridge_s: float = 0.5
     skeleton_profile: bool = True
     profile_seconds: float = 2.0
+    refine_calibration: bool = True
     forget_after_s: float = 2.0
 
 
@@ -106,10 +110,12 @@ class _ViewState:
 class WamtFusion:
     """The ``wamt`` strategy: keeps per-person filters and per-view mirror decisions between merges."""
 
-    def __init__(self, settings: FusionSettings | None = None) -> None:
+    def __init__(self, settings: FusionSettings | None = None, reference: frozenset[str] = frozenset()) -> None:
         self.settings = settings or FusionSettings()
         self._people: dict[int, _Person] = {}
         self._views: dict[tuple[str, int], _ViewState] = {}
+        refine = self.settings.refine_calibration and reference
+        self._refiner = CalibrationRefiner(reference) if refine else None
 
     @property
     def profiles(self) -> dict[int, PersonProfile]:
@@ -126,6 +132,9 @@ class WamtFusion:
         if s.unmirror:
             mirrored = self._mirrored(views, people, now)
             positions, rotations, pconf, rconf = _unmirror(mirrored, positions, rotations, pconf, rconf)
+        if self._refiner is not None:
+            self._refiner.learn(positions, pconf >= 1.0, views.view_cells)
+            positions = self._refiner.correct(positions, views.view_cells)
         if s.time_align:
             positions = _align(positions, views.view_times, now, people)
         variance = _variance(views, positions, pconf, s.quality_weights)

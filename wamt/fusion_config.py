@@ -34,9 +34,10 @@ class MergeConfig:
     strategy: str = DEFAULT_STRATEGY
     fusion: FusionSettings = field(default_factory=FusionSettings)
 
-    def make(self, name: str | None = None) -> Strategy:
-        """A new strategy: the configured one, or ``name``; ``wamt`` with these settings."""
-        return strategy(name or self.strategy, self.fusion)
+    def make(self, name: str | None = None, reference: frozenset[str] = frozenset()) -> Strategy:
+        """A new strategy: the configured one, or ``name``; ``wamt`` with these settings, refining the
+        calibration of other cells against the ``reference`` cells."""
+        return strategy(name or self.strategy, self.fusion, reference)
 
 
 def parse_merge(raw: Any, key: Key) -> MergeConfig:

@@ -140,25 +140,26 @@ def merge_paper(views: Views) -> Merged:
     return Merged(positions, rotations, pconf, rconf, weights)
 
 
-def _paper(settings: Any = None) -> Strategy:
+def _paper(settings: Any = None, reference: frozenset[str] = frozenset()) -> Strategy:
     return merge_paper
 
 
-def _wamt(settings: Any = None) -> Strategy:
+def _wamt(settings: Any = None, reference: frozenset[str] = frozenset()) -> Strategy:
     # wamt.fusion builds on this module's Views and Merged, so it is imported when first asked for.
     from .fusion import WamtFusion
 
-    return WamtFusion(settings)
+    return WamtFusion(settings, reference)
 
 
 #: Factories of the built-in strategies, by name; each takes the settings of strategy ``wamt``.
 STRATEGIES: Mapping[str, Callable[..., Strategy]] = MappingProxyType({"paper": _paper, "wamt": _wamt})
 
 
-def strategy(name: str, settings: Any = None) -> Strategy:
-    """A new strategy of that name (``wamt`` with ``settings``, a FusionSettings, or its defaults)."""
+def strategy(name: str, settings: Any = None, reference: frozenset[str] = frozenset()) -> Strategy:
+    """A new strategy of that name (``wamt`` with ``settings``, a FusionSettings, or its defaults);
+    ``reference`` names the cells whose calibration defines the world (the rig's master)."""
     try:
         factory = STRATEGIES[name]
     except KeyError:
         raise KeyError(f"unknown merge strategy {name!r}; strategies are: {', '.join(STRATEGIES)}") from None
-    return factory(settings)
+    return factory(settings, reference)

@@ -47,6 +47,7 @@ from typing import Any
 from .calibration import Transform, resolve_chain
 from .errors import ConfigError
 from .fusion_config import MergeConfig, parse_merge
+from .merge import Strategy
 from .sensor import SENSOR_MODELS, SensorModel, sensor_model
 from .validate import (
     Key,
@@ -139,6 +140,11 @@ class Rig:
         """world_from_cell of every cell, following the placement chains to the master."""
         links = {c.name: (c.relative_to, c.reference_from_cell()) for c in self.cells}
         return resolve_chain(links, self.master)
+
+    def make_strategy(self, name: str | None = None) -> Strategy:
+        """A new merge strategy as the rig's ``[merge]`` table says (or ``name``), its master as the
+        calibration reference."""
+        return self.merge.make(name, frozenset({self.master}))
 
     def sensor_models(self) -> dict[str, SensorModel]:
         """The sensor model behind every cell, for the merge's noise model."""

@@ -84,7 +84,7 @@ def _local_runner(rig: Rig, rate_hz: float, adapters: list[Adapter]) -> Runner:
     simulated = build_simulation(rig, epoch_s=epoch_s, rate_hz=rate_hz).cells
     log.info("simulation time 0 is %.6f (Unix time)", epoch_s)
     polled, pushed = real_cells(rig, rate_hz)
-    node = Node("root", rig.world_from_cell(), rate_hz, strategy=rig.merge.make(), sensors=rig.sensor_models())
+    node = Node("root", rig.world_from_cell(), rate_hz, strategy=rig.make_strategy(), sensors=rig.sensor_models())
     return Runner(node, [*simulated, *polled], [a.send for a in adapters], clock, on_status=log_status,
                   push_cells=pushed)
 
