@@ -19,6 +19,7 @@ _MIN_SAMPLES = 600.0
 # A correction beyond these is not a calibration error but a wrong match, and is not applied.
 _MAX_SHIFT_M = 0.3
 _MAX_TURN_RAD = np.radians(8.0)
+_SOLVE_EVERY = 10
 
 
 @dataclass
@@ -29,6 +30,7 @@ class _Sums:
     p: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q: np.ndarray = field(default_factory=lambda: np.zeros(3))
     pq: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    since_solved: int = 0
 
 
 @dataclass
@@ -75,7 +77,10 @@ class CalibrationRefiner:
         sums.p = _FORGET * sums.p + p.sum(axis=0)
         sums.q = _FORGET * sums.q + q.sum(axis=0)
         sums.pq = _FORGET * sums.pq + p.T @ q
-        if sums.weight >= _MIN_SAMPLES:
+        sums.since_solved += 1
+        # A calibration error changes slowly: solving every few merges follows it well enough.
+        if sums.weight >= _MIN_SAMPLES and sums.since_solved >= _SOLVE_EVERY:
+            sums.since_solved = 0
             self._solve(cell, sums)
 
     def _solve(self, cell: str, sums: _Sums) -> None:
