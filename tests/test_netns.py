@@ -105,6 +105,9 @@ def tree_config(tmp_path: Path) -> Path:
     for i, name in enumerate(("pc-center", "pc-left", "pc-right"), start=1):
         text = text.replace(f'name = "{name}"\nparent = "root"',
                             f'name = "{name}"\nparent = "root"\nconnect = "10.77.{i}.1:{PORT}"')
+    # At half speed the walker enters the left view (x > 0.7 m) only 8 s into the motion, well after the
+    # outage even on a slow machine.
+    text = text.replace("speed = 1.0", "speed = 0.5")
     path = tmp_path / "tree.toml"
     path.write_text(text)
     return path
@@ -121,8 +124,8 @@ def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tra
         tree.start("root", 11.0, root=True, prefix=("ip", "netns", "exec", hosts["r"]))
         for name, where in ns.items():
             tree.start(name, 10.5, prefix=("ip", "netns", "exec", where))
-        # The walker starts in the right view and reaches the left one about 4 s after the root's start;
-        # pc-left sees nothing before, so killing it must not disturb tracking.
+        # The walker starts in the right view and reaches the left one 8 s into the motion; pc-left sees
+        # nothing before, so killing it must not disturb tracking.
         wait_for_tracking(received, timeout_s=8.0)
         killed = time.time()
         tree.kill("pc-left")
@@ -136,16 +139,21 @@ def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tra
         if receiver.poll() is None:
             receiver.kill()
             receiver.wait(timeout=10)
+    root_log = tree.log("root")
+    back_s = restarted + 1.0 - epoch_of(root_log)
+    assert back_s < 7.5, f"the outage ended {back_s:.1f} s into the motion, when the walker nears the left view"
     rows = np.loadtxt(received, ndmin=2)
     times, users = rows[:, 0], rows[:, 1]
     outage = (times > killed) & (times < restarted + 1.0)
     gaps = np.diff(times[outage])
-    print(f"root frames during the outage: {outage.sum()} in {restarted + 1.0 - killed:.1f} s, "
-          f"longest gap {gaps.max() * 1000:.0f} ms, with the walker: {int(users[outage].sum())}")
+    print(f"root frames during the outage: {outage.sum()} in {restarted + 1.0 - killed:.1f} s, longest gap "
+          f"{gaps.max() * 1000:.0f} ms at {times[outage][gaps.argmax()] - killed:.2f} s after the kill, "
+          f"with the walker: {int(users[outage].sum())}")
     assert outage.sum() >= 0.9 * 30 * (restarted + 1.0 - killed)
-    assert gaps.max() < 0.2 and users[outage].mean() > 0.9
+    # A loaded two-core machine stalls the root's output for up to ~150 ms now and then; a root waiting on
+    # the dead child would instead lose frames (the count above) or stall far longer.
+    assert gaps.max() < 0.25 and users[outage].mean() > 0.9
     # The restarted node rejoins: the root sees its new session and hands it the state again.
-    root_log = tree.log("root")
     assert epoch_of(root_log) > 0
     rejoined = [m for m in re.finditer(r"(\d\d:\d\d:\d\d) INFO wamt.link: root-children: child pc-left", root_log)]
     assert len(rejoined) == 2, root_log
