@@ -1,0 +1,68 @@
+"""Keyed tables: state kept from merge to merge per person or per (cell, user), as aligned arrays.
+
+A table holds sorted int64 keys and, for each named column, an array whose first axis runs along the
+keys, so that a merge reads and writes the state of all its people in a few array operations instead of
+a Python loop over them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+__all__ = ["KeyedTable", "pair_keys"]
+
+
+def pair_keys(codes: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """One int64 key per (small code, 32-bit id) pair, e.g. (cell number, the cell's user id)."""
+    return (np.asarray(codes, dtype=np.int64) << 32) | (np.asarray(ids, dtype=np.int64) & 0xFFFFFFFF)
+
+
+class KeyedTable:
+    """Rows of ``columns`` kept sorted by key; ``defaults`` give a new row's value of each column."""
+
+    def __init__(self, defaults: Mapping[str, np.ndarray | float | bool | int]):
+        self._defaults = {name: np.asarray(value) for name, value in defaults.items()}
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.columns: dict[str, np.ndarray] = {
+            name: np.zeros((0, *value.shape), dtype=value.dtype) for name, value in self._defaults.items()
+        }
+
+    def __len__(self) -> int:
+        return int(self.keys.size)
+
+    def find(self, keys: np.ndarray) -> np.ndarray:
+        """The row of each key, -1 where the table has none."""
+        keys = np.asarray(keys, dtype=np.int64)
+        rows = np.searchsorted(self.keys, keys)
+        inside = rows < self.keys.size
+        found = np.zeros(keys.shape, dtype=bool)
+        found[inside] = self.keys[rows[inside]] == keys[inside]
+        return np.where(found, rows, -1)
+
+    def rows(self, keys: np.ndarray) -> np.ndarray:
+        """The row of each key, adding rows with the default values for keys not yet in the table."""
+        keys = np.asarray(keys, dtype=np.int64)
+        rows = self.find(keys)
+        missing = rows < 0
+        if missing.any():
+            self._insert(np.unique(keys[missing]))
+            rows = self.find(keys)
+        return rows
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Drop the rows where ``mask`` is False."""
+        if mask.all():
+            return
+        self.keys = self.keys[mask]
+        self.columns = {name: column[mask] for name, column in self.columns.items()}
+
+    def _insert(self, new_keys: np.ndarray) -> None:
+        keys = np.concatenate((self.keys, new_keys))
+        order = np.argsort(keys, kind="stable")
+        self.keys = keys[order]
+        for name, column in self.columns.items():
+            default = self._defaults[name]
+            fresh = np.broadcast_to(default, (new_keys.size, *default.shape))
+            self.columns[name] = np.concatenate((column, fresh))[order]
