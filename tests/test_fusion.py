@@ -19,7 +19,7 @@ from wamt.merge import Views
 from wamt.metrics import score
 from wamt.rig import load_rig
 from wamt.scenario import load_scenario
-from wamt.temporal import make_filter
+from wamt.temporal import TRACK_DEFAULTS, Tracks, make_filter
 
 HAND, LEFT_HAND = joint_index("right_hand"), joint_index("left_hand")
 WAIST = joint_index("waist")
@@ -153,6 +153,27 @@ def test_the_filters_smooth_jitter(name, most):
         noisy = truth + rng.normal(scale=0.02, size=truth.shape)
         out.append(fusion(views([noisy], [[0, 1, 0]], t=k / 30)).positions[0, HAND])
     assert np.std(np.array(out[30:]), axis=0).max() < most * 0.02
+
+
+@pytest.mark.parametrize("name", ["kalman", "one-euro", "none"])
+def test_the_filters_treat_each_person_on_their_own(name):
+    """People filtered together, with their own time steps and gaps, come out as each filtered alone."""
+    rng = np.random.default_rng(4)
+    filt = make_filter(dataclasses.replace(FusionSettings(), filter=name))
+    shape = (2, N_JOINTS)
+    together = Tracks(**{k: np.broadcast_to(v, (*shape[:1], *v.shape)).copy() for k, v in TRACK_DEFAULTS.items()})
+    alone = [Tracks(**{k: v[None].copy() for k, v in TRACK_DEFAULTS.items()}) for _ in range(2)]
+    for k in range(40):
+        measured = standing()[None] + rng.normal(scale=0.02, size=(2, N_JOINTS, 3))
+        measured[1, :5] = np.nan if k % 7 == 0 else measured[1, :5]
+        variance = np.full(shape, 0.02**2)
+        dt = np.array([1 / 30, 1 / 15 if k % 3 else 0.0])
+        together, bridged = filt.update(together, measured, variance, dt, 0.5)
+        for p in range(2):
+            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1], 0.5)
+            np.testing.assert_allclose(together.position[p], alone[p].position[0], equal_nan=True)
+            assert (bridged[p] == alone_bridged[0]).all()
+    assert np.isfinite(together.position).all()
 
 
 def test_the_filter_bridges_short_gaps_only():

@@ -22,7 +22,7 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +30,8 @@ from . import quaternion
 from .joints import MIRROR, N_JOINTS, PARENTS, joint_index
 from .merge import Merged, Views
 from .refinement import CalibrationRefiner
-from .temporal import JointFilter, make_filter
+from .table import KeyedTable, pair_keys
+from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 
 __all__ = ["FusionSettings", "WamtFusion", "PersonProfile"]
 
@@ -75,36 +76,28 @@ class FusionSettings:
     forget_after_s: float = 2.0
 
 
-@dataclass
+@dataclass(frozen=True)
 class PersonProfile:
-    """A person's skeleton, learned from their first confident seconds: bone lengths (bones,) metres."""
+    """A person's skeleton, learned from their first confident seconds: bone lengths (bones,) metres,
+    NaN for bones never seen confidently; None while still learning."""
 
-    samples: list[np.ndarray] = field(default_factory=list)
-    started_s: float | None = None
-    bone_lengths_m: np.ndarray | None = None
-
-
-@dataclass
-class _Person:
-    filter: JointFilter
-    last_s: float
-    profile: PersonProfile = field(default_factory=PersonProfile)
-    velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
-
-    def follow(self) -> None:
-        """Smooth the waist's filtered velocity (at most a sprinter's): views moved along a velocity
-        that answers quickly to them would feed back into it."""
-        v = np.nan_to_num(self.filter.predict(1.0)[_WAIST] - self.filter.predict(0.0)[_WAIST])
-        speed = float(np.linalg.norm(v))
-        v = v if speed <= _MAX_SPEED_M_S else v * (_MAX_SPEED_M_S / speed)
-        self.velocity_m_s = 0.85 * self.velocity_m_s + 0.15 * v
+    bone_lengths_m: np.ndarray | None
 
 
-@dataclass
-class _ViewState:
-    score: float
-    mirrored: bool
-    last_s: float
+_BONES = _BONE_CHILD.size
+# Per person, kept from merge to merge (rows of a KeyedTable by global id).
+_PERSON_DEFAULTS = {
+    "last_s": -math.inf,
+    # The waist's smoothed velocity (at most a sprinter's): views moved along a velocity that answered
+    # quickly to them would feed back into it.
+    "velocity_m_s": np.zeros(3),
+    **TRACK_DEFAULTS,
+    "profile_started_s": math.nan,
+    "bone_lengths_m": np.full(_BONES, math.nan),
+    "learned": False,
+}
+# Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
+_VIEW_DEFAULTS = {"score": 0.0, "mirrored": False, "known": False, "last_s": -math.inf}
 
 
 class WamtFusion:
@@ -112,103 +105,147 @@ class WamtFusion:
 
     def __init__(self, settings: FusionSettings | None = None, reference: frozenset[str] = frozenset()) -> None:
         self.settings = settings or FusionSettings()
-        self._people: dict[int, _Person] = {}
-        self._views: dict[tuple[str, int], _ViewState] = {}
+        self._filter = make_filter(self.settings)
+        self._people = KeyedTable(_PERSON_DEFAULTS)
+        self._views = KeyedTable(_VIEW_DEFAULTS)
+        self._cell_codes: dict[str, int] = {}
+        self._samples: dict[int, list[np.ndarray]] = {}
         refine = self.settings.refine_calibration and reference
         self._refiner = CalibrationRefiner(reference) if refine else None
 
     @property
     def profiles(self) -> dict[int, PersonProfile]:
         """The skeleton profile of every person being tracked, by global id (to hand down the tree)."""
-        return {pid: p.profile for pid, p in self._people.items()}
+        columns = self._people.columns
+        return {
+            int(pid): PersonProfile(lengths.copy() if learned else None)
+            for pid, lengths, learned in zip(self._people.keys, columns["bone_lengths_m"], columns["learned"])
+        }
 
     def __call__(self, views: Views) -> Merged:
         s = self.settings
         now = float(np.max(views.view_times)) if views.view_times.size else views.time
         self._forget(now)
-        people = [self._people.get(int(pid)) for pid in views.person_ids]
+        rows = self._people.rows(views.person_ids)
+        person = {name: column[rows] for name, column in self._people.columns.items()}
+        known = np.isfinite(person["last_s"])
+        dt_s = np.where(known, now - person["last_s"], 0.0)
+        tracks = Tracks(person["position"], person["velocity"], person["unseen_s"], person["covariance"])
+        velocity = person["velocity_m_s"]
+        predicted = tracks.predict(dt_s)
         positions, rotations = views.positions, views.rotations
         pconf, rconf = views.position_confidence, views.rotation_confidence
         if s.unmirror:
-            mirrored = self._mirrored(views, people, now)
+            mirrored = self._mirrored(views, velocity, predicted, now)
             positions, rotations, pconf, rconf = _unmirror(mirrored, positions, rotations, pconf, rconf)
         if self._refiner is not None:
             self._refiner.learn(positions, pconf >= 1.0, views.view_cells)
             positions = self._refiner.correct(positions, views.view_cells)
         if s.time_align:
-            positions = _align(positions, views.view_times, now, people)
+            positions = _align(positions, views.view_times, now, velocity)
         variance = _variance(views, positions, pconf, s.quality_weights)
-        predicted = np.stack([_predicted(p, now) for p in people])
         keep = pconf > 0
         if s.reject_outliers:
             keep &= _consistent(positions, variance, predicted, keep, s.outlier_sigmas)
         fused, fused_var, fused_conf, count = _weighted_mean(positions, variance, pconf, keep, views.weights)
         fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, variance)
-        fused, fused_conf = self._filter(views.person_ids, people, fused, fused_var, fused_conf, now)
+        tracks, bridged = self._filter.update(tracks, fused, fused_var, dt_s, s.bridge_s)
+        fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
+        self._store(rows, tracks, _followed(velocity, tracks), now)
         if s.skeleton_profile:
-            fused = self._hold_bones(views.person_ids, fused, fused_conf, now)
+            fused = self._hold_bones(rows, fused, fused_conf, now)
         return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
+
+    def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, now: float) -> None:
+        columns = self._people.columns
+        columns["position"][rows] = tracks.position
+        columns["velocity"][rows] = tracks.velocity
+        columns["unseen_s"][rows] = tracks.unseen_s
+        columns["covariance"][rows] = tracks.covariance
+        columns["velocity_m_s"][rows] = velocity_m_s
+        columns["last_s"][rows] = now
 
     def _forget(self, now: float) -> None:
         horizon = now - self.settings.forget_after_s
-        self._people = {k: p for k, p in self._people.items() if p.last_s >= horizon}
-        self._views = {k: v for k, v in self._views.items() if v.last_s >= horizon}
+        alive = self._people.columns["last_s"] >= horizon
+        for pid in self._people.keys[~alive]:
+            self._samples.pop(int(pid), None)
+        self._people.keep(alive)
+        self._views.keep(self._views.columns["last_s"] >= horizon)
 
-    def _mirrored(self, views: Views, people: list[_Person | None], now: float) -> np.ndarray:
+    def _mirrored(self, views: Views, velocity: np.ndarray, predicted: np.ndarray, now: float) -> np.ndarray:
         """(people, views) bool: which views report a person with left and right swapped."""
-        evidence = _mirror_evidence(views, people, now)
-        seen = views.local_ids >= 0
-        mirrored = np.zeros(seen.shape, dtype=bool)
-        for p, v in zip(*np.nonzero(seen)):
-            key = (views.view_cells[v], int(views.local_ids[p, v]))
-            state = self._views.get(key)
-            score = evidence[p, v] if state is None else 0.3 * state.score + 0.7 * evidence[p, v]
-            was = False if state is None else state.mirrored
-            # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
-            now_mirrored = score < 0.2 if was else score < -0.2
-            self._views[key] = _ViewState(score, now_mirrored, now)
-            mirrored[p, v] = now_mirrored
+        evidence = _mirror_evidence(views.positions, velocity, predicted)
+        person, view = np.nonzero(views.local_ids >= 0)
+        codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in views.view_cells],
+                         dtype=np.int64)
+        rows = self._views.rows(pair_keys(codes[view], views.local_ids[person, view]))
+        c = self._views.columns
+        seen = evidence[person, view]
+        score = np.where(c["known"][rows], 0.3 * c["score"][rows] + 0.7 * seen, seen)
+        # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
+        now_mirrored = np.where(c["mirrored"][rows], score < 0.2, score < -0.2)
+        c["score"][rows], c["mirrored"][rows], c["known"][rows], c["last_s"][rows] = score, now_mirrored, True, now
+        mirrored = np.zeros(views.local_ids.shape, dtype=bool)
+        mirrored[person, view] = now_mirrored
         return mirrored
 
-    def _filter(
-        self, ids: np.ndarray, people: list[_Person | None], fused: np.ndarray, var: np.ndarray,
-        conf: np.ndarray, now: float,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        s = self.settings
+    def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
+        columns = self._people.columns
+        learned = columns["learned"][rows]
         out = fused.copy()
-        out_conf = conf.copy()
-        for k, (pid, person) in enumerate(zip(ids, people)):
-            if person is None:
-                person = _Person(make_filter(s), now)
-                self._people[int(pid)] = person
-            out[k], bridged = person.filter.update(fused[k], var[k], now - person.last_s, s.bridge_s)
-            out_conf[k] = np.where(bridged, 0.25, conf[k])
-            person.follow()
-            person.last_s = now
-        return out, out_conf
-
-    def _hold_bones(self, ids: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
-        out = fused.copy()
-        for k, pid in enumerate(ids):
-            profile = self._people[int(pid)].profile
-            if profile.bone_lengths_m is None:
-                _learn(profile, fused[k], conf[k], now, self.settings.profile_seconds)
-            else:
-                out[k] = _hold_bone_lengths(fused[k], profile.bone_lengths_m)
+        if learned.any():
+            out[learned] = _hold_bone_lengths(fused[learned], columns["bone_lengths_m"][rows[learned]])
+        if not learned.all():
+            self._learn(rows[~learned], fused[~learned], conf[~learned], now)
         return out
 
+    def _learn(self, rows: np.ndarray, pose: np.ndarray, conf: np.ndarray, now: float) -> None:
+        """Collect the bone lengths of people still learning their profile; settle it after a while."""
+        columns = self._people.columns
+        lengths = np.linalg.norm(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT], axis=-1)
+        seen = (conf[:, _BONE_CHILD] >= 1.0) & (conf[:, _BONE_PARENT] >= 1.0)
+        columns["profile_started_s"][rows] = np.where(
+            np.isnan(columns["profile_started_s"][rows]), now, columns["profile_started_s"][rows])
+        for row, sample in zip(rows, np.where(seen, lengths, np.nan)):
+            samples = self._samples.setdefault(int(self._people.keys[row]), [])
+            samples.append(sample)
+            if now - columns["profile_started_s"][row] >= self.settings.profile_seconds:
+                columns["bone_lengths_m"][row] = _median_lengths(np.stack(samples))
+                columns["learned"][row] = True
+                del self._samples[int(self._people.keys[row])]
 
-def _mirror_evidence(views: Views, people: list[_Person | None], now: float) -> np.ndarray:
-    """(people, views) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped."""
-    pos = views.positions
+
+def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
+    """(P, 3) the people's smoothed velocity after the waist's filtered velocity of this merge."""
+    waist_known = np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True)
+    v = np.where(waist_known, np.nan_to_num(tracks.velocity[:, _WAIST]), 0.0)
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
+    return 0.85 * velocity_m_s + 0.15 * v
+
+
+def _median_lengths(samples: np.ndarray) -> np.ndarray:
+    """(bones,) median of (samples, bones) lengths; bones never seen confidently stay free (NaN)."""
+    known = np.isfinite(samples).any(axis=0)
+    lengths = np.full(known.shape, np.nan)
+    lengths[known] = np.nanmedian(samples[:, known], axis=0)
+    return lengths
+
+
+def _mirror_evidence(pos: np.ndarray, velocity: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """(people, views) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
+
+    pos: the views' (people, views, joints, 3); velocity: (people, 3) m/s; previous: (people, joints, 3)
+    the predicted fused pose, NaN where unknown."""
     across = _nanmean(pos[:, :, _LEFT] - pos[:, :, _RIGHT], axis=2)
     facing = np.stack((-across[..., 2], across[..., 0]), axis=-1)
     toes = _nanmean(pos[:, :, _FEET] - pos[:, :, _ANKLES], axis=2)[..., [0, 2]]
     cues = [_cosine(facing, toes)]
-    velocity = np.stack([np.zeros(2) if p is None else p.velocity_m_s[[0, 2]] for p in people])
-    walking = np.linalg.norm(velocity, axis=-1, keepdims=True) > 0.4
-    cues.append(np.where(walking, _cosine(facing, np.broadcast_to(velocity[:, None], facing.shape)), np.nan))
-    previous = np.stack([_predicted(p, now) for p in people])[:, None]
+    ground = velocity[:, [0, 2]]
+    walking = np.linalg.norm(ground, axis=-1, keepdims=True) > 0.4
+    cues.append(np.where(walking, _cosine(facing, np.broadcast_to(ground[:, None], facing.shape)), np.nan))
+    previous = previous[:, None]
     as_is = _nanmean(np.linalg.norm(pos[:, :, _LIMBS] - previous[:, :, _LIMBS], axis=-1), axis=-1)
     swapped = _nanmean(np.linalg.norm(pos[:, :, MIRROR[_LIMBS]] - previous[:, :, _LIMBS], axis=-1), axis=-1)
     cues.append(2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6))
@@ -248,9 +285,8 @@ def _unmirror(
     )
 
 
-def _align(pos: np.ndarray, times: np.ndarray, now: float, people: list[_Person | None]) -> np.ndarray:
-    """Move each view forward to ``now`` along the person's fused velocity (at most 0.2 s)."""
-    velocity = np.stack([np.zeros(3) if p is None else p.velocity_m_s for p in people])
+def _align(pos: np.ndarray, times: np.ndarray, now: float, velocity: np.ndarray) -> np.ndarray:
+    """Move each view forward to ``now`` along the person's fused velocity (people, 3) (at most 0.2 s)."""
     age = np.clip(now - times, 0.0, 0.2)
     return pos + velocity[:, None, None, :] * age[None, :, None, None]
 
@@ -270,13 +306,6 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, quality: bool) ->
     variance = sigma**2 + _TRACKER_OFFSET_M**2
     variance = variance / np.maximum(views.weights, 1e-9)
     return np.where(conf > 0, variance, np.inf)
-
-
-def _predicted(person: _Person | None, now: float) -> np.ndarray:
-    """(joints, 3) where the person's joints should be now, NaN when unknown."""
-    if person is None:
-        return np.full((N_JOINTS, 3), np.nan)
-    return person.filter.predict(now - person.last_s)
 
 
 def _consistent(
@@ -324,37 +353,24 @@ def _mean_rotations(
     return mean, np.where(usable, conf, 0.0).max(axis=1)
 
 
-def _learn(profile: PersonProfile, pose: np.ndarray, conf: np.ndarray, now: float, seconds: float) -> None:
-    lengths = np.linalg.norm(pose[_BONE_CHILD] - pose[_BONE_PARENT], axis=-1)
-    seen = (conf[_BONE_CHILD] >= 1.0) & (conf[_BONE_PARENT] >= 1.0)
-    profile.samples.append(np.where(seen, lengths, np.nan))
-    if profile.started_s is None:
-        profile.started_s = now
-    if now - profile.started_s >= seconds:
-        # Bones never seen confidently stay free (NaN); the rest take their median length.
-        samples = np.stack(profile.samples)
-        known = np.isfinite(samples).any(axis=0)
-        lengths = np.full(known.shape, np.nan)
-        lengths[known] = np.nanmedian(samples[:, known], axis=0)
-        profile.bone_lengths_m = lengths
-        profile.samples = []
+# Bone ends as a (bones, joints) matrix: a bone's shift moves its parent by +1 and its child by -1 of it.
+_INCIDENCE = np.zeros((_BONES, N_JOINTS))
+_INCIDENCE[np.arange(_BONES), _BONE_PARENT] = 1.0
+_INCIDENCE[np.arange(_BONES), _BONE_CHILD] = -1.0
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
-    """Move the ends of every bone towards its profile length, half each, a few rounds at once."""
+    """Move the ends of every bone towards its profile length, half each, a few rounds at once.
+
+    pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
     out = pose.copy()
-    valid = np.isfinite(out[_BONE_CHILD]).all(axis=-1) & np.isfinite(out[_BONE_PARENT]).all(axis=-1)
+    valid = np.isfinite(out[:, _BONE_CHILD]).all(axis=-1) & np.isfinite(out[:, _BONE_PARENT]).all(axis=-1)
     valid &= np.isfinite(lengths)
+    counts = np.maximum(valid.astype(float) @ np.abs(_INCIDENCE), 1.0)[..., None]
     for _ in range(iterations):
-        bone = out[_BONE_CHILD] - out[_BONE_PARENT]
+        bone = out[:, _BONE_CHILD] - out[:, _BONE_PARENT]
         length = np.linalg.norm(bone, axis=-1)
         stretch = np.where(valid & (length > 1e-6), (length - lengths) / np.maximum(length, 1e-6), 0.0)
-        shift = np.where(valid[:, None], 0.5 * bone * stretch[:, None], 0.0)
-        moves = np.zeros_like(out)
-        counts = np.zeros(N_JOINTS)
-        np.add.at(moves, _BONE_CHILD, -shift)
-        np.add.at(moves, _BONE_PARENT, shift)
-        np.add.at(counts, _BONE_CHILD, valid)
-        np.add.at(counts, _BONE_PARENT, valid)
-        out = out + moves / np.maximum(counts, 1.0)[:, None]
+        shift = np.where(valid[..., None], 0.5 * bone * stretch[..., None], 0.0)
+        out = out + np.einsum("bj,pbd->pjd", _INCIDENCE, shift) / counts
     return out

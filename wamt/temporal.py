@@ -1,13 +1,16 @@
-"""Temporal filters over a person's joints: smooth the fused positions and bridge short gaps.
+"""Temporal filters over people's joints: smooth the fused positions and bridge short gaps.
 
-Both filters work on (joints, 3) positions at once and keep, per joint, how long ago it was last
-measured: a joint without a measurement is predicted for up to ``bridge_s`` and then given up. A
-measurement further than ``RESET_M`` from the prediction restarts its joint: the person has been
-confused with someone else, or was found again somewhere new, and smoothing towards it would only lag.
+The filters work on the joints of many people at once: :class:`Tracks` holds their state as
+(people, joints, ...) arrays, and a filter turns the tracks, one measurement per joint and each person's
+time step into new tracks. Per joint the tracks keep how long ago it was last measured: a joint without
+a measurement is predicted for up to ``bridge_s`` and then given up. A measurement further than
+``RESET_M`` from the prediction restarts its joint: the person has been confused with someone else, or
+was found again somewhere new, and smoothing towards it would only lag.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -15,148 +18,150 @@ import numpy as np
 from .errors import ConfigError
 from .joints import N_JOINTS
 
-__all__ = ["JointFilter", "KalmanFilter", "OneEuroFilter", "PassThrough", "make_filter", "FILTERS", "RESET_M"]
+__all__ = ["Tracks", "JointFilter", "KalmanFilter", "OneEuroFilter", "PassThrough", "make_filter", "FILTERS",
+           "RESET_M", "TRACK_DEFAULTS"]
 
 RESET_M = 0.5
+
+#: A new person's tracks, per person: nothing known yet.
+TRACK_DEFAULTS = {
+    "position": np.full((N_JOINTS, 3), np.nan),
+    "velocity": np.zeros((N_JOINTS, 3)),
+    "unseen_s": np.full(N_JOINTS, np.inf),
+    "covariance": np.zeros((N_JOINTS, 2, 2)),
+}
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Tracks:
+    """Filter state of ``people`` x joints: position and velocity (P, J, 3) m and m/s, unseen_s (P, J)
+    seconds since the last measurement, covariance (P, J, 2, 2) of position and velocity per axis
+    (Kalman only)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    unseen_s: np.ndarray
+    covariance: np.ndarray
+
+    def predict(self, dt_s: np.ndarray) -> np.ndarray:
+        """(P, J, 3) where the joints should be ``dt_s`` (P,) seconds after the last update, NaN if unknown."""
+        return self.position + self.velocity * np.maximum(dt_s, 0.0)[:, None, None]
 
 
 class JointFilter(Protocol):
     def update(
-        self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Filtered (joints, 3) positions after ``dt`` s, and (joints,) where the value is a prediction.
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+    ) -> tuple[Tracks, np.ndarray]:
+        """New tracks after each person's ``dt_s`` (P,), and (P, J) where the value is a prediction.
 
-        measured: (joints, 3) metres, NaN where not measured; variance: (joints,) metres^2 per axis.
+        measured: (P, J, 3) metres, NaN where not measured; variance: (P, J) metres^2 per axis.
         """
         ...
 
-    def predict(self, dt: float) -> np.ndarray:
-        """(joints, 3) where the joints should be ``dt`` s after the last update, NaN if unknown."""
-        ...
+
+def _settle(tracks: Tracks, seen: np.ndarray, bridge_s: float) -> tuple[Tracks, np.ndarray]:
+    """Give up joints unseen for longer than bridge_s; the tracks and which values are predictions."""
+    unseen = np.where(seen, 0.0, tracks.unseen_s)
+    lost = unseen > bridge_s
+    settled = replace(
+        tracks,
+        position=np.where(lost[..., None], np.nan, tracks.position),
+        velocity=np.where(lost[..., None], 0.0, tracks.velocity),
+        unseen_s=unseen,
+    )
+    return settled, ~seen & ~lost
 
 
-class _Tracked:
-    """What both filters keep per joint: position, velocity, and time since the last measurement."""
-
-    def __init__(self) -> None:
-        self.position = np.full((N_JOINTS, 3), np.nan)
-        self.velocity = np.zeros((N_JOINTS, 3))
-        self.unseen_s = np.full(N_JOINTS, np.inf)
-
-    def predict(self, dt: float) -> np.ndarray:
-        return self.position + self.velocity * max(dt, 0.0)
-
-    def _settle(self, seen: np.ndarray, bridge_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Give up joints unseen for longer than bridge_s; the positions and which are predictions."""
-        self.unseen_s[seen] = 0.0
-        lost = self.unseen_s > bridge_s
-        self.position[lost] = np.nan
-        self.velocity[lost] = 0.0
-        return self.position.copy(), ~seen & ~lost
-
-
-class KalmanFilter(_Tracked):
+@dataclass(frozen=True)
+class KalmanFilter:
     """Constant velocity per joint and axis, with white acceleration noise (m/s^2 per sqrt(s))."""
 
-    def __init__(self, acceleration_m_s2: float) -> None:
-        super().__init__()
-        self.q = acceleration_m_s2**2
-        self.covariance = np.zeros((N_JOINTS, 2, 2))
+    acceleration_m_s2: float
 
     def update(
-        self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        dt = max(dt, 0.0)
-        self.position = self.predict(dt)
-        self.covariance = _propagate(self.covariance, dt, self.q)
-        self.unseen_s += dt
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+    ) -> tuple[Tracks, np.ndarray]:
+        dt = np.maximum(dt_s, 0.0)
+        position = tracks.predict(dt)
+        p00, p01, p11 = _propagate(tracks.covariance, dt, self.acceleration_m_s2**2)
         seen = np.isfinite(measured).all(axis=-1) & np.isfinite(variance)
-        fresh = seen & ~(np.linalg.norm(measured - self.position, axis=-1) <= RESET_M)
-        self._start(fresh, measured, variance)
-        self._correct(seen & ~fresh, measured, variance)
-        return self._settle(seen, bridge_s)
-
-    def _start(self, joints: np.ndarray, measured: np.ndarray, variance: np.ndarray) -> None:
-        self.position[joints] = measured[joints]
-        self.velocity[joints] = 0.0
-        self.covariance[joints] = 0.0
-        self.covariance[joints, 0, 0] = variance[joints]
-        self.covariance[joints, 1, 1] = 1.0
-
-    def _correct(self, joints: np.ndarray, measured: np.ndarray, variance: np.ndarray) -> None:
-        p = self.covariance[joints]
-        innovation = p[:, 0, 0] + variance[joints]
-        gain_p = p[:, 0, 0] / innovation
-        gain_v = p[:, 1, 0] / innovation
-        residual = measured[joints] - self.position[joints]
-        self.position[joints] += gain_p[:, None] * residual
-        self.velocity[joints] += gain_v[:, None] * residual
-        gain = np.stack((gain_p, gain_v), axis=-1)
-        self.covariance[joints] = p - gain[:, :, None] * p[:, None, 0, :]
+        fresh = seen & ~(np.linalg.norm(measured - position, axis=-1) <= RESET_M)
+        correct = seen & ~fresh
+        var = np.where(seen, variance, 1.0)
+        innovation = p00 + var
+        gain_p, gain_v = p00 / innovation, p01 / innovation
+        residual = np.where(correct[..., None], measured - position, 0.0)
+        position = np.where(fresh[..., None], measured, position + gain_p[..., None] * residual)
+        velocity = np.where(fresh[..., None], 0.0, tracks.velocity + gain_v[..., None] * residual)
+        # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
+        c00 = np.where(correct, p00 - gain_p * p00, p00)
+        c01 = np.where(correct, p01 - gain_p * p01, p01)
+        c11 = np.where(correct, p11 - gain_v * p01, p11)
+        c00, c01, c11 = np.where(fresh, var, c00), np.where(fresh, 0.0, c01), np.where(fresh, 1.0, c11)
+        covariance = np.stack((np.stack((c00, c01), -1), np.stack((c01, c11), -1)), -2)
+        updated = Tracks(position, velocity, tracks.unseen_s + dt[:, None], covariance)
+        return _settle(updated, seen, bridge_s)
 
 
-def _propagate(covariance: np.ndarray, dt: float, q: float) -> np.ndarray:
-    transition = np.array([[1.0, dt], [0.0, 1.0]])
-    noise = q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-    return transition @ covariance @ transition.T + noise
+def _propagate(covariance: np.ndarray, dt: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """F P F^T + Q for F = [[1, dt], [0, 1]]: the covariance's (P, J) entries 00, 01 and 11."""
+    dt = dt[:, None]
+    c00, c01, c11 = covariance[..., 0, 0], covariance[..., 0, 1], covariance[..., 1, 1]
+    p00 = c00 + 2.0 * dt * c01 + dt * dt * c11 + q * dt**3 / 3.0
+    p01 = c01 + dt * c11 + q * dt**2 / 2.0
+    p11 = c11 + q * dt
+    return p00, p01, p11
 
 
-class OneEuroFilter(_Tracked):
+@dataclass(frozen=True)
+class OneEuroFilter:
     """Casiez et al.'s One Euro filter: smoothing that loosens as the joint speeds up."""
 
-    def __init__(self, min_cutoff_hz: float, beta_s_m: float, derivative_cutoff_hz: float = 1.0) -> None:
-        super().__init__()
-        self.min_cutoff_hz = min_cutoff_hz
-        self.beta_s_m = beta_s_m
-        self.derivative_cutoff_hz = derivative_cutoff_hz
+    min_cutoff_hz: float
+    beta_s_m: float
+    derivative_cutoff_hz: float = 1.0
 
     def update(
-        self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        dt = max(dt, 1e-6)
-        self.unseen_s += dt
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+    ) -> tuple[Tracks, np.ndarray]:
+        dt = np.maximum(dt_s, 1e-6)[:, None, None]
         seen = np.isfinite(measured).all(axis=-1)
-        known = np.linalg.norm(measured - self.position, axis=-1) <= RESET_M
-        known |= ~seen & np.isfinite(self.position).all(axis=-1)
-        raw_velocity = (measured - self.position) / dt
-        self.velocity = np.where((seen & known)[:, None], _smooth(
-            self.velocity, raw_velocity, self.derivative_cutoff_hz, dt), self.velocity)
-        cutoff = self.min_cutoff_hz + self.beta_s_m * np.linalg.norm(self.velocity, axis=-1, keepdims=True)
-        smoothed = _smooth(self.position, measured, cutoff, dt)
-        self.position = np.where((seen & known)[:, None], smoothed, self.position)
-        self.position = np.where((seen & ~known)[:, None], measured, self.position)
-        self.velocity = np.where((seen & ~known)[:, None], 0.0, self.velocity)
-        self.position = np.where((~seen & known)[:, None], self.position + self.velocity * dt, self.position)
-        return self._settle(seen, bridge_s)
+        known = np.linalg.norm(measured - tracks.position, axis=-1) <= RESET_M
+        known |= ~seen & np.isfinite(tracks.position).all(axis=-1)
+        follow, restart, coast = (seen & known)[..., None], (seen & ~known)[..., None], (~seen & known)[..., None]
+        raw_velocity = (measured - tracks.position) / dt
+        velocity = np.where(follow, _smooth(tracks.velocity, raw_velocity, self.derivative_cutoff_hz, dt),
+                            tracks.velocity)
+        cutoff = self.min_cutoff_hz + self.beta_s_m * np.linalg.norm(velocity, axis=-1, keepdims=True)
+        position = np.where(follow, _smooth(tracks.position, measured, cutoff, dt), tracks.position)
+        position = np.where(restart, measured, position)
+        velocity = np.where(restart, 0.0, velocity)
+        position = np.where(coast, position + velocity * dt, position)
+        updated = replace(tracks, position=position, velocity=velocity, unseen_s=tracks.unseen_s + dt[..., 0])
+        return _settle(updated, seen, bridge_s)
 
 
-def _smooth(previous: np.ndarray, new: np.ndarray, cutoff_hz: Any, dt: float) -> np.ndarray:
+def _smooth(previous: np.ndarray, new: np.ndarray, cutoff_hz: Any, dt: np.ndarray) -> np.ndarray:
     tau = 1.0 / (2.0 * np.pi * cutoff_hz)
     alpha = 1.0 / (1.0 + tau / dt)
     return previous + alpha * (new - previous)
 
 
+@dataclass(frozen=True)
 class PassThrough:
     """No filtering: the fused positions as they are, and no bridging."""
 
-    def __init__(self) -> None:
-        self.position = np.full((N_JOINTS, 3), np.nan)
-
-    def predict(self, dt: float) -> np.ndarray:
-        return self.position.copy()
-
     def update(
-        self, measured: np.ndarray, variance: np.ndarray, dt: float, bridge_s: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        self.position = measured.copy()
-        return measured.copy(), np.zeros(N_JOINTS, dtype=bool)
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+    ) -> tuple[Tracks, np.ndarray]:
+        return replace(tracks, position=measured.copy()), np.zeros(measured.shape[:2], dtype=bool)
 
 
 FILTERS = ("kalman", "one-euro", "none")
 
 
 def make_filter(settings: Any) -> JointFilter:
-    """A new filter as ``settings`` (a FusionSettings) choose."""
+    """A filter as ``settings`` (a FusionSettings) choose."""
     if settings.filter == "kalman":
         return KalmanFilter(settings.kalman_acceleration_m_s2)
     if settings.filter == "one-euro":
