@@ -42,6 +42,8 @@ _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
 _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+_LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
+_LIMBS_TWICE = np.concatenate((_LIMBS, _LIMBS))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -246,8 +248,9 @@ def _mirror_evidence(pos: np.ndarray, velocity: np.ndarray, previous: np.ndarray
     walking = np.linalg.norm(ground, axis=-1, keepdims=True) > 0.4
     cues.append(np.where(walking, _cosine(facing, np.broadcast_to(ground[:, None], facing.shape)), np.nan))
     previous = previous[:, None]
-    as_is = _nanmean(np.linalg.norm(pos[:, :, _LIMBS] - previous[:, :, _LIMBS], axis=-1), axis=-1)
-    swapped = _nanmean(np.linalg.norm(pos[:, :, MIRROR[_LIMBS]] - previous[:, :, _LIMBS], axis=-1), axis=-1)
+    # The limbs' distances from the previous pose as labelled and with left and right swapped, at once.
+    distance = _norm(pos[:, :, _LIMBS_BOTH_WAYS] - previous[:, :, _LIMBS_TWICE])
+    as_is, swapped = _nanmean(distance.reshape(*distance.shape[:2], 2, _LIMBS.size), axis=-1).transpose(2, 0, 1)
     cues.append(2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6))
     stacked = np.clip(np.stack(cues), -1.0, 1.0)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
@@ -255,6 +258,11 @@ def _mirror_evidence(pos: np.ndarray, velocity: np.ndarray, previous: np.ndarray
     weights = np.where(np.isfinite(stacked), _CUE_WEIGHTS[:, None, None], 0.0)
     total = weights.sum(axis=0)
     return np.where(total > 0, np.nansum(stacked * weights, axis=0) / np.maximum(total, 1e-9), 0.0)
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Length of the vectors (..., 3); np.linalg.norm costs more in checks than in sums at these sizes."""
+    return np.sqrt(np.einsum("...k,...k->...", v, v))
 
 
 def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
@@ -266,8 +274,8 @@ def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
-    return np.sum(a * b, axis=-1) / np.where(norms > 1e-9, norms, np.nan)
+    norms = _norm(a) * _norm(b)
+    return np.einsum("...k,...k->...", a, b) / np.where(norms > 1e-9, norms, np.nan)
 
 
 def _unmirror(
@@ -296,8 +304,8 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, quality: bool) ->
     if not quality:
         return np.where(conf > 0, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
     offset = pos - views.sensor_positions[None, :, None, :]
-    depth = np.linalg.norm(offset, axis=-1)
-    cos_axis = np.sum(offset * views.sensor_axes[None, :, None, :], axis=-1) / np.maximum(depth, 1e-6)
+    depth = _norm(offset)
+    cos_axis = np.einsum("pvjk,vk->pvj", offset, views.sensor_axes) / np.maximum(depth, 1e-6)
     sigma = views.noise_m[None, :, None] + views.noise_per_m2[None, :, None] * depth**2
     # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
     sigma = sigma * (1.0 + 2.0 * (1.0 - np.clip(cos_axis, 0.0, 1.0)))
@@ -315,7 +323,7 @@ def _consistent(
     reference = np.where(np.isfinite(predicted)[:, None], predicted[:, None], np.nan)
     fallback, _, _, _ = _weighted_mean(pos, var, keep.astype(float), keep, np.ones(keep.shape))
     reference = np.where(np.isfinite(reference), reference, fallback[:, None])
-    distance = np.linalg.norm(pos - reference, axis=-1)
+    distance = _norm(pos - reference)
     gate = sigmas * np.sqrt(3.0 * (var + 0.05**2))
     close = keep & (distance <= gate)
     nobody = ~close.any(axis=1, keepdims=True)
@@ -342,14 +350,13 @@ def _mean_rotations(
     """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence."""
     usable = keep & (conf > 0) & np.isfinite(rot).all(axis=-1)
     w = np.where(usable, 1.0 / var, 0.0)
-    anchor_view = np.argmax(w, axis=1)
-    anchor = np.take_along_axis(np.nan_to_num(rot), anchor_view[:, None, :, None], axis=1)
-    q = np.nan_to_num(rot)
-    q = np.where(np.sum(q * anchor, axis=-1, keepdims=True) < 0, -q, q)
+    q = np.where(usable[..., None], rot, 0.0)
+    anchor = np.take_along_axis(q, np.argmax(w, axis=1)[:, None, :, None], axis=1)[:, 0]
+    # q and -q are the same rotation: weigh each view's value on the anchor's side.
+    w = np.where(np.einsum("pvjk,pjk->pvj", q, anchor) < 0, -w, w)
     total = np.einsum("pvj,pvjk->pjk", w, q)
-    norm = np.linalg.norm(total, axis=-1, keepdims=True)
-    has = norm[..., 0] > 1e-9
-    mean = np.where(has[..., None], total / np.where(norm > 1e-9, norm, 1.0), np.nan)
+    norm = np.sqrt(np.einsum("pjk,pjk->pj", total, total))[..., None]
+    mean = np.where(norm > 1e-9, total / np.where(norm > 1e-9, norm, 1.0), np.nan)
     return mean, np.where(usable, conf, 0.0).max(axis=1)
 
 
@@ -363,14 +370,14 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 
     """Move the ends of every bone towards its profile length, half each, a few rounds at once.
 
     pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
-    out = pose.copy()
-    valid = np.isfinite(out[:, _BONE_CHILD]).all(axis=-1) & np.isfinite(out[:, _BONE_PARENT]).all(axis=-1)
-    valid &= np.isfinite(lengths)
+    known = np.isfinite(pose).all(axis=-1, keepdims=True)
+    # Unknown joints as zeros, so that the matrix products below do not spread NaN to other bones.
+    out = np.where(known, pose, 0.0)
+    valid = (known[:, _BONE_CHILD, 0] & known[:, _BONE_PARENT, 0]) & np.isfinite(lengths)
     counts = np.maximum(valid.astype(float) @ np.abs(_INCIDENCE), 1.0)[..., None]
     for _ in range(iterations):
-        bone = out[:, _BONE_CHILD] - out[:, _BONE_PARENT]
-        length = np.linalg.norm(bone, axis=-1)
-        stretch = np.where(valid & (length > 1e-6), (length - lengths) / np.maximum(length, 1e-6), 0.0)
-        shift = np.where(valid[..., None], 0.5 * bone * stretch[..., None], 0.0)
-        out = out + np.einsum("bj,pbd->pjd", _INCIDENCE, shift) / counts
-    return out
+        bone = -(_INCIDENCE @ out)
+        length = _norm(bone)
+        stretch = np.where(valid & (length > 1e-6), 0.5 * (length - lengths) / np.maximum(length, 1e-6), 0.0)
+        out = out + (_INCIDENCE.T @ (bone * stretch[..., None])) / counts
+    return np.where(known, out, np.nan)
