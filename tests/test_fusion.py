@@ -125,6 +125,31 @@ def test_a_single_noisy_toe_reading_does_not_flip_a_view():
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 
 
+def test_a_view_whose_labels_stay_steady_keeps_its_mirror_decision_against_one_odd_frame():
+    # The sensor at z = 4 sees the back of a person facing -Z and reports left and right swapped.
+    truth = standing(heading_deg=180.0)
+    fusion = WamtFusion(plain(unmirror=True))
+    sensors = [[0.0, 1.0, 4.0]]
+    for k in range(10):
+        fusion(views([truth[MIRROR]], sensors, t=k / 30))
+    odd = truth[MIRROR]
+    for side in ("left", "right"):
+        foot, ankle = joint_index(f"{side}_foot"), joint_index(f"{side}_ankle")
+        odd[foot] = odd[ankle] - (odd[foot] - odd[ankle])
+    fused = fusion(views([odd], sensors, t=10 / 30))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
+
+
+def test_a_tracker_that_swaps_its_labels_is_followed_at_once():
+    truth = standing(heading_deg=180.0)
+    fusion = WamtFusion(plain(unmirror=True))
+    sensors = [[0.0, 1.0, 0.0]]
+    for k in range(10):
+        fusion(views([truth], sensors, t=k / 30))
+    fused = fusion(views([truth[MIRROR]], sensors, t=10 / 30))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
+
+
 def test_an_old_view_is_brought_forward_with_the_person_s_motion():
     fusion = WamtFusion(plain(time_align=True, filter="kalman"))
     sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]

@@ -43,6 +43,8 @@ _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
 _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
 _LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
+# Where each limb's mirror sits within _LIMBS.
+_LIMB_MIRROR = np.searchsorted(_LIMBS, MIRROR[_LIMBS])
 _LIMBS_TWICE = np.concatenate((_LIMBS, _LIMBS))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
@@ -99,7 +101,23 @@ _PERSON_DEFAULTS = {
     "learned": False,
 }
 # Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
-_VIEW_DEFAULTS = {"score": 0.0, "mirrored": False, "known": False, "last_s": -math.inf}
+_VIEW_DEFAULTS = {
+    "score": 0.0, "mirrored": False, "known": False, "last_s": -math.inf, "merges": 0,
+    # The limbs as the cell labelled them last time, world metres: to see the labels jump.
+    "limbs": np.full((_LIMBS.size, 3), math.nan),
+}
+# How much of a view's mirror score carries over to the next merge (while its labels are steady, and
+# otherwise), and the score a label jump sets.
+_SCORE_MEMORY = 0.3
+_STEADY_MEMORY = 0.9
+_JUMP_SCORE = 0.5
+# Labels jump (or stay) when the limbs lie at least _JUMP_MIN_M (mean, m) closer to last time's with
+# left and right exchanged (as labelled), and at most _JUMP_RATIO of the other distance.
+_JUMP_MIN_M = 0.08
+_JUMP_RATIO = 0.5
+_JUMP_MIN_JOINTS = 6
+_STEADY_MAX_M = 0.12
+_SETTLE_MERGES = 5
 
 
 class WamtFusion:
@@ -184,10 +202,22 @@ class WamtFusion:
         rows = self._views.rows(pair_keys(codes[view], views.local_ids[person, view]))
         c = self._views.columns
         seen = evidence[person, view]
-        score = np.where(c["known"][rows], 0.3 * c["score"][rows] + 0.7 * seen, seen)
+        limbs = views.positions[person, view][:, _LIMBS]
+        was = c["mirrored"][rows]
+        # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
+        # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
+        # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
+        jumped, steady = _label_continuity(limbs, c["limbs"][rows])
+        # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
+        memory = np.where(steady & (c["merges"][rows] >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
+        score = np.where(c["known"][rows], memory * c["score"][rows] + (1 - memory) * seen, seen)
         # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
-        now_mirrored = np.where(c["mirrored"][rows], score < 0.2, score < -0.2)
+        now_mirrored = np.where(was, score < 0.2, score < -0.2)
+        now_mirrored = np.where(jumped, ~was, now_mirrored)
+        score = np.where(jumped, np.where(now_mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
         c["score"][rows], c["mirrored"][rows], c["known"][rows], c["last_s"][rows] = score, now_mirrored, True, now
+        c["limbs"][rows] = limbs
+        c["merges"][rows] += 1
         mirrored = np.zeros(views.local_ids.shape, dtype=bool)
         mirrored[person, view] = now_mirrored
         return mirrored
@@ -216,6 +246,23 @@ class WamtFusion:
                 columns["bone_lengths_m"][row] = _median_lengths(np.stack(samples))
                 columns["learned"][row] = True
                 del self._samples[int(self._people.keys[row])]
+
+
+def _label_continuity(limbs: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) whether views' limbs (n, limbs, 3) match their previous labelling (n, limbs, 3) far better
+    with left and right exchanged (jumped), or far better as labelled (steady); neither when unclear."""
+    as_is = _norm(limbs - previous)
+    swapped = _norm(limbs[:, _LIMB_MIRROR] - previous)
+    both = np.isfinite(as_is) & np.isfinite(swapped)
+    count = both.sum(axis=-1)
+    as_is = np.where(both, as_is, 0.0).sum(axis=-1) / np.maximum(count, 1)
+    swapped = np.where(both, swapped, 0.0).sum(axis=-1) / np.maximum(count, 1)
+    enough = count >= _JUMP_MIN_JOINTS
+    jumped = enough & (as_is - swapped >= _JUMP_MIN_M) & (swapped <= _JUMP_RATIO * as_is)
+    # Steady also needs the limbs close to last time: far from the sensor, noise hides a jump.
+    steady = enough & (swapped - as_is >= _JUMP_MIN_M) & (as_is <= _JUMP_RATIO * swapped)
+    steady &= as_is <= _STEADY_MAX_M
+    return jumped, steady
 
 
 def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
