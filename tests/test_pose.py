@@ -8,7 +8,7 @@ import pytest
 from wamt import quaternion
 from wamt.errors import FrameError
 from wamt.joints import JOINT_NAMES, MIRROR, N_JOINTS, PARENTS, joint_index
-from wamt.pose import Frame
+from wamt.pose import Frame, Sightings
 
 
 def arrays(n=2):
@@ -72,3 +72,22 @@ def test_bad_outside_data_is_rejected_naming_the_problem(change, message):
     change(a)
     with pytest.raises(FrameError, match=message):
         Frame.from_arrays("kinect-3", 0.0, 0, **a)
+
+
+def test_sightings_stack_the_users_of_every_frame_in_order():
+    a = Frame.from_arrays("a", 1.0, 1, **arrays(2))
+    b = Frame.from_arrays("b", 2.0, 1, **{**arrays(3), "user_ids": np.array([7, 8, 9])})
+    s = Sightings.of_frames([a, Frame.empty("c", 1.5, 1), b])
+    assert s.cells == ("a", "c", "b") and s.n_views == 3 and s.n_users == 5
+    assert s.view.tolist() == [0, 0, 2, 2, 2]
+    assert s.user_ids.tolist() == [0, 1, 7, 8, 9]
+    np.testing.assert_array_equal(s.positions[2:], b.positions)
+    np.testing.assert_array_equal(s.weights[:2], a.weights)
+    assert s.timestamps.tolist() == [1.0, 1.5, 2.0]
+
+
+def test_sightings_of_no_frames_have_no_users_but_the_joint_axes():
+    s = Sightings.of_frames([])
+    assert s.n_views == 0 and s.n_users == 0
+    assert s.positions.shape == (0, N_JOINTS, 3) and s.rotations.shape == (0, N_JOINTS, 4)
+    assert s.view.dtype == np.int64 and s.user_ids.dtype == np.int64

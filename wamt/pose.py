@@ -6,6 +6,7 @@ rotation. A frame with zero users is the "nobody seen" value, not an error.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,7 +14,7 @@ import numpy as np
 from .errors import FrameError
 from .joints import N_JOINTS
 
-__all__ = ["Frame"]
+__all__ = ["Frame", "Sightings"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -119,6 +120,52 @@ class Frame:
             position_confidence=pconf,
             rotation_confidence=rconf,
             weights=wts,
+        )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Sightings:
+    """Every user seen by the frames of one merge round, stacked: the users of frame 0, then of frame 1, ...
+
+    cells: the cell of each frame; timestamps: (frames,) their timestamps, seconds.
+    view: (users,) int64, the index of the frame each user came from.
+    user_ids, positions, rotations, position_confidence, rotation_confidence, weights: as in
+    :class:`Frame`, with the users of all frames along the first axis.
+    """
+
+    cells: tuple[str, ...]
+    view: np.ndarray
+    user_ids: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    position_confidence: np.ndarray
+    rotation_confidence: np.ndarray
+    weights: np.ndarray
+    timestamps: np.ndarray
+
+    @property
+    def n_users(self) -> int:
+        return int(self.user_ids.shape[0])
+
+    @property
+    def n_views(self) -> int:
+        return len(self.cells)
+
+    @classmethod
+    def of_frames(cls, frames: Sequence[Frame]) -> Sightings:
+        """The users of ``frames``, in that order."""
+        # Stacking the "nobody seen" frame keeps the joint axes even when there are no frames at all.
+        stacked = list(frames) or [Frame.empty("", 0.0, 0)]
+        return cls(
+            cells=tuple(f.cell for f in frames),
+            view=np.repeat(np.arange(len(frames), dtype=np.int64), [f.n_users for f in frames]),
+            user_ids=np.concatenate([f.user_ids for f in stacked]),
+            positions=np.concatenate([f.positions for f in stacked]),
+            rotations=np.concatenate([f.rotations for f in stacked]),
+            position_confidence=np.concatenate([f.position_confidence for f in stacked]),
+            rotation_confidence=np.concatenate([f.rotation_confidence for f in stacked]),
+            weights=np.concatenate([f.weights for f in stacked]),
+            timestamps=np.array([f.timestamp for f in frames], dtype=np.float64),
         )
 
 
