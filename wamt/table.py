@@ -35,11 +35,11 @@ class KeyedTable:
     def find(self, keys: np.ndarray) -> np.ndarray:
         """The row of each key, -1 where the table has none."""
         keys = np.asarray(keys, dtype=np.int64)
-        rows = np.searchsorted(self.keys, keys)
-        inside = rows < self.keys.size
-        found = np.zeros(keys.shape, dtype=bool)
-        found[inside] = self.keys[rows[inside]] == keys[inside]
-        return np.where(found, rows, -1)
+        if self.keys.size == 0:
+            return np.full(keys.shape, -1, dtype=np.intp)
+        # Clipped, a key past the last one lands on the last row, which is not it.
+        rows = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+        return np.where(self.keys[rows] == keys, rows, -1)
 
     def rows(self, keys: np.ndarray) -> np.ndarray:
         """The row of each key, adding rows with the default values for keys not yet in the table."""
