@@ -7,7 +7,7 @@ import numpy as np
 from wamt import quaternion
 from wamt.identity import IdentityParams, IdentityTracker
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
-from wamt.pose import Frame
+from wamt.pose import Frame, Sightings
 
 DT = 1 / 30
 
@@ -32,9 +32,15 @@ def frame(cell: str, t: float, users: dict[int, tuple[float, float]]) -> Frame:
     )
 
 
+def assign(tracker: IdentityTracker, t: float, frames: list[Frame]) -> list[np.ndarray]:
+    """The global ids of each frame's users, in the order of ``frames``."""
+    ids = tracker.assign(Sightings.of_frames(frames), t)
+    return np.split(ids, np.cumsum([f.n_users for f in frames])[:-1]) if frames else []
+
+
 def run(tracker: IdentityTracker, steps) -> list[list[np.ndarray]]:
     """Assign every step's frames; steps: [(t, [frame, ...]), ...]."""
-    return [tracker.assign(frames, t) for t, frames in steps]
+    return [assign(tracker, t, frames) for t, frames in steps]
 
 
 def test_people_are_reported_once_confirmed():
@@ -97,3 +103,21 @@ def test_a_forgotten_person_is_not_reidentified():
     steps += [(2.0 + k * DT, [frame("a", 2.0 + k * DT, {2: (0.0, 2.0)})]) for k in range(5)]
     out = run(tracker, steps)
     assert out[-1][0].tolist() == [2]
+
+
+def test_two_users_of_one_cell_nearest_to_the_same_person_are_assigned_optimally():
+    tracker = IdentityTracker(IdentityParams(confirm_after=1))
+    first = assign(tracker, 0.0, [frame("a", 0.0, {1: (0.0, 2.0), 2: (0.6, 2.0)})])[0]
+    # Both now stand nearest to where person 1 was; the cheapest whole pairing keeps each id.
+    then = assign(tracker, DT, [frame("b", DT, {5: (0.15, 2.0), 6: (0.25, 2.0)})])[0]
+    assert first.tolist() == [1, 2]
+    assert then.tolist() == [1, 2]
+
+
+def test_two_cells_seeing_a_newcomer_in_the_same_merge_give_them_one_id():
+    tracker = IdentityTracker(IdentityParams(confirm_after=1))
+    assign(tracker, 0.0, [frame("a", 0.0, {1: (0.0, 2.0)})])
+    out = assign(tracker, DT, [frame("a", DT, {1: (0.0, 2.0), 2: (3.0, 2.0)}),
+                               frame("b", DT, {7: (3.1, 2.0), 8: (0.05, 2.0)})])
+    assert out[0].tolist() == [1, 2]
+    assert out[1].tolist() == [2, 1]

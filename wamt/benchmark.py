@@ -27,7 +27,7 @@ from .identity import IdentityTracker
 from .joints import N_JOINTS
 from .merge import STRATEGIES, Merged, Strategy, Views, strategy
 from .node import Node
-from .pose import Frame
+from .pose import Frame, Sightings
 from .sensor import sensor_model
 
 __all__ = [
@@ -221,9 +221,9 @@ class TimedIdentityTracker(IdentityTracker):
 
     last_s: float = math.nan
 
-    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
+    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
         started = time.perf_counter()
-        ids = super().assign(frames, now)
+        ids = super().assign(sightings, now)
         self.last_s = time.perf_counter() - started
         return ids
 

@@ -16,7 +16,7 @@ from .clock import VirtualClock
 from .identity import IdentityTracker, body_centres
 from .joints import N_JOINTS, joint_index
 from .node import Node
-from .pose import Frame
+from .pose import Frame, Sightings
 from .runner import Runner
 from .scenario import Scenario
 from .simulation import Simulation, build_simulation, observe
@@ -84,7 +84,7 @@ class _Run:
 
     outputs: list[tuple[float, Frame]]
     arrivals: list[tuple[float, Frame]]
-    identities: list[list[np.ndarray]]
+    identities: list[np.ndarray]
 
 
 class _RecordedIdentities(IdentityTracker):
@@ -92,10 +92,10 @@ class _RecordedIdentities(IdentityTracker):
 
     def __init__(self) -> None:
         super().__init__()
-        self.answers: list[list[np.ndarray]] = []
+        self.answers: list[np.ndarray] = []
 
-    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
-        ids = super().assign(frames, now)
+    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
+        ids = super().assign(sightings, now)
         self.answers.append(ids)
         return ids
 
@@ -104,11 +104,11 @@ class _ReplayedIdentities(IdentityTracker):
     """The answers of a recorded association, in order: identities depend on the cell frames alone,
     which a replay feeds in exactly as before."""
 
-    def __init__(self, answers: list[list[np.ndarray]]) -> None:
+    def __init__(self, answers: list[np.ndarray]) -> None:
         super().__init__()
         self._answers = iter(answers)
 
-    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
+    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
         return next(self._answers)
 
 
@@ -256,7 +256,8 @@ def _match(truth_p: np.ndarray, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
     """Rows (true people) and columns (frame users) paired by nearest body centre within a gate."""
     if frame.is_empty or truth_p.shape[0] == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    cost = np.linalg.norm(np.nanmean(truth_p, axis=1)[:, None] - body_centres(frame)[None], axis=-1)
+    centres = body_centres(frame.positions, frame.position_confidence)
+    cost = np.linalg.norm(np.nanmean(truth_p, axis=1)[:, None] - centres[None], axis=-1)
     cost = np.where(np.isfinite(cost), cost, 1e6)
     rows, cols = linear_sum_assignment(cost)
     keep = cost[rows, cols] <= _MATCH_GATE_M

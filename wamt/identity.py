@@ -1,12 +1,15 @@
 """Which poses belong to the same person: cells' local user ids -> global person ids.
 
 Each cell's users are matched to the known people by the distance of their body centres in world
-coordinates from where each person is predicted to be (optimal assignment within a gate). A cell keeps
-the person it was paired with before while the pairing stays inside the gate, so identities do not hop
-between people who pass close by. A person's life: *tentative* when first seen, *confirmed* once seen in
-``confirm_after`` merges (only confirmed people are reported), *lost* when unseen for ``lost_after_s``
-and then *re-identified* if someone appears within ``reidentify_m`` of where they were predicted to be,
-until they are forgotten after ``forget_after_s``.
+coordinates from where each person is predicted to be (optimal assignment within a gate, per cell, all
+cells of a merge at once). A cell keeps the person it was paired with before while the pairing stays
+inside the gate, so identities do not hop between people who pass close by. A user no known person is
+near is a newcomer, whom the other cells seeing them in the same merge join by position.
+
+A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges (only
+confirmed people are reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
+someone appears within ``reidentify_m`` of where they were predicted to be, until they are forgotten
+after ``forget_after_s``.
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
 
 from .joints import joint_index
-from .pose import Frame
+from .pose import Sightings
+from .table import KeyedTable, pair_keys
 
 __all__ = ["IdentityParams", "IdentityTracker", "body_centres"]
 
@@ -35,103 +40,159 @@ class IdentityParams:
     max_speed_m_s: float = 3.0
 
 
-def body_centres(frame: Frame) -> np.ndarray:
-    """(users, 3) metres: mean of the tracked core joints (all tracked joints if no core joint is)."""
-    core_ok = frame.position_confidence[:, _CORE] > 0
-    core = np.where(core_ok[..., None], frame.positions[:, _CORE], 0.0).sum(axis=1)
-    n_core = core_ok.sum(axis=1)
-    all_ok = frame.position_confidence > 0
-    every = np.where(all_ok[..., None], frame.positions, 0.0).sum(axis=1)
-    n_all = all_ok.sum(axis=1)
-    use_core = n_core > 0
-    total = np.where(use_core[:, None], core, every)
-    count = np.where(use_core, n_core, n_all)
+# A cost no match may have: the gate's refusal, finite so that an assignment always exists.
+_FAR = 1e6
+
+
+def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
+    """(users, 3) metres from positions (users, joints, 3) and their confidence (users, joints): mean of
+    the tracked core joints (all tracked joints if no core joint is)."""
+    core_ok = position_confidence[:, _CORE] > 0
+    total = np.where(core_ok[..., None], positions[:, _CORE], 0.0).sum(axis=1)
+    count = core_ok.sum(axis=1)
+    # Users without a core joint are rare: summing all joints of everyone would cost several times more.
+    bare = np.flatnonzero(count == 0)
+    if bare.size:
+        all_ok = position_confidence[bare] > 0
+        total[bare] = np.where(all_ok[..., None], positions[bare], 0.0).sum(axis=1)
+        count[bare] = all_ok.sum(axis=1)
     return total / np.maximum(count, 1)[:, None]
 
 
-@dataclass
-class _Person:
-    centre: np.ndarray
-    velocity: np.ndarray
-    last_seen: float
-    hits: int = 1
+def _people_table() -> KeyedTable:
+    return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hits": 0})
 
-    def predicted(self, now: float, horizon_s: float) -> np.ndarray:
-        # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
-        return self.centre + self.velocity * min(max(0.0, now - self.last_seen), horizon_s)
+
+def _pairing_table() -> KeyedTable:
+    return KeyedTable({"person": -1})
 
 
 @dataclass
 class IdentityTracker:
-    """Global ids for the users of many cells, kept from merge to merge."""
+    """Global ids for the users of many cells, kept from merge to merge.
+
+    State: the people (key: global id; their centre and velocity, when last seen, in how many merges)
+    and the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id).
+    """
 
     params: IdentityParams = field(default_factory=IdentityParams)
-    _people: dict[int, _Person] = field(default_factory=dict)
-    _pairing: dict[tuple[str, int], int] = field(default_factory=dict)
+    _people: KeyedTable = field(default_factory=_people_table)
+    _pairing: KeyedTable = field(default_factory=_pairing_table)
+    _cell_codes: dict[str, int] = field(default_factory=dict)
     _next_id: int = 1
 
-    def assign(self, frames: list[Frame], now: float) -> list[np.ndarray]:
-        """Global id (users,) int64 for each frame's users, in the order of ``frames``; -1 for users who
-        are not yet confirmed people (they are left out of the merge)."""
+    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
+        """Global id (users,) int64 of each stacked user; -1 for users who are not yet confirmed people
+        (they are left out of the merge)."""
         self._forget(now)
-        predicted = {gid: p.predicted(now, self.params.lost_after_s) for gid, p in self._people.items()}
-        seen: dict[int, list[np.ndarray]] = {}
-        result = []
-        for frame in frames:
-            centres = body_centres(frame)
-            ids = self._match(frame, centres, predicted, now)
-            for gid, centre in zip(ids, centres):
-                seen.setdefault(int(gid), []).append(centre)
-            result.append(ids)
-        self._pairing = {
-            (frame.cell, int(u)): int(g) for frame, ids in zip(frames, result) for u, g in zip(frame.user_ids, ids)
-        }
-        for gid, centres in seen.items():
-            self._update(gid, np.mean(centres, axis=0), now)
-        confirmed = {g for g, p in self._people.items() if p.hits >= self.params.confirm_after}
-        return [np.where(np.isin(ids, list(confirmed)), ids, -1) for ids in result]
+        centres = body_centres(sightings.positions, sightings.position_confidence)
+        codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in sightings.cells],
+                         dtype=np.int64)
+        pairs = pair_keys(codes[sightings.view], sightings.user_ids)
+        paired = self._pairing.find(pairs)
+        before = np.full(paired.shape, -1, dtype=np.int64)
+        before[paired >= 0] = self._pairing.columns["person"][paired[paired >= 0]]
+        rows = self._match(sightings.view, sightings.n_views, before, centres, now)
+        rows = self._welcome(sightings.view, centres, rows)
+        ids = self._people.keys[rows]
+        if (paired < 0).any():
+            paired = self._pairing.rows(pairs)
+        self._pairing.columns["person"][paired] = ids
+        # Only this merge's pairings count next time: a user who was not seen here is no longer tracked.
+        current = np.zeros(len(self._pairing), dtype=bool)
+        current[paired] = True
+        self._pairing.keep(current)
+        self._update(rows, centres, now)
+        confirmed = self._people.columns["hits"][rows] >= self.params.confirm_after
+        return np.where(confirmed, ids, -1)
 
     def _match(
-        self, frame: Frame, centres: np.ndarray, predicted: dict[int, np.ndarray], now: float
+        self, view: np.ndarray, n_views: int, before: np.ndarray, centres: np.ndarray, now: float
     ) -> np.ndarray:
-        known = list(predicted)
-        ids = np.zeros(frame.n_users, dtype=np.int64)
-        matched = np.zeros(frame.n_users, dtype=bool)
-        if known and frame.n_users:
-            where = np.stack([predicted[g] for g in known])
-            cost = np.linalg.norm(centres[:, None, :] - where[None], axis=-1)
-            lost = np.array([now - self._people[g].last_seen > self.params.lost_after_s for g in known])
-            gate = np.where(lost, self.params.reidentify_m, self.params.gate_m)
-            for u, uid in enumerate(frame.user_ids):
-                previous = self._pairing.get((frame.cell, int(uid)))
-                if previous in predicted:
-                    cost[u, known.index(previous)] -= self.params.keep_bonus_m
-            cost = np.where(cost <= gate[None, :], cost, 1e6)
-            rows, cols = linear_sum_assignment(cost)
-            ok = cost[rows, cols] < 1e6
-            ids[rows[ok]] = np.asarray(known)[cols[ok]]
-            matched[rows[ok]] = True
-        for u in np.flatnonzero(~matched):
-            # A newcomer: other cells that see the same person this merge will match it by position.
-            ids[u] = self._next_id
-            predicted[self._next_id] = centres[u]
-            self._people[self._next_id] = _Person(centres[u], np.zeros(3), now, hits=0)
-            self._next_id += 1
-        return ids
+        """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
+        id of the person each user was paired with in the last merge, -1 for none."""
+        people = self._people.columns
+        n_users, n_people = centres.shape[0], len(self._people)
+        if n_users == 0 or n_people == 0:
+            return np.full(n_users, -1, dtype=np.int64)
+        unseen = now - people["last_seen"]
+        # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
+        horizon = np.minimum(np.maximum(unseen, 0.0), self.params.lost_after_s)
+        predicted = people["centre"] + people["velocity"] * horizon[:, None]
+        cost = cdist(centres, predicted)
+        # The person paired before may have been forgotten since.
+        kept = self._people.find(before)
+        paired = np.flatnonzero(kept >= 0)
+        cost[paired, kept[paired]] -= self.params.keep_bonus_m
+        gate = np.where(unseen > self.params.lost_after_s, self.params.reidentify_m, self.params.gate_m)
+        cost = np.where(cost <= gate[None, :], cost, _FAR)
+        nearest = cost.argmin(axis=1)
+        users = np.arange(n_users)
+        rows = np.where(cost[users, nearest] < _FAR, nearest, -1)
+        # Distinct nearest people within a view reach the lower bound (the sum of row minima), so they are
+        # the optimal assignment; only a view where two users want the same person needs solving.
+        matched = rows >= 0
+        claims = np.bincount(view[matched] * n_people + rows[matched], minlength=n_views * n_people)
+        for v in set((np.flatnonzero(claims > 1) // n_people).tolist()):
+            mine = np.flatnonzero(view == v)
+            users_of_v, chosen = linear_sum_assignment(cost[mine])
+            ok = cost[mine[users_of_v], chosen] < _FAR
+            rows[mine] = -1
+            rows[mine[users_of_v[ok]]] = chosen[ok]
+        return rows
 
-    def _update(self, gid: int, centre: np.ndarray, now: float) -> None:
-        person = self._people[gid]
-        dt = now - person.last_seen
-        if person.hits > 0 and dt > 1e-3:
-            step = (centre - person.centre) / dt
-            speed = float(np.linalg.norm(step))
-            if speed > self.params.max_speed_m_s:
-                step *= self.params.max_speed_m_s / speed
-            person.velocity = 0.7 * person.velocity + 0.3 * step
-        person.centre = centre
-        person.last_seen = now
-        person.hits += 1
+    def _welcome(self, view: np.ndarray, centres: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``rows`` with every unmatched user made a newcomer, or matched to one that another view of the
+        same merge saw within the gate."""
+        strangers = np.flatnonzero(rows < 0)
+        if strangers.size == 0:
+            return rows
+        owner = np.full(strangers.size, -1, dtype=np.int64)
+        founders: list[int] = []
+        views_of: list[set[int]] = []
+        # Strangers are few, and each may join a newcomer made by a view before it in this merge.
+        for k, u in enumerate(strangers):
+            v = int(view[u])
+            others = [n for n, seen in enumerate(views_of) if v not in seen]
+            if others:
+                distance = np.linalg.norm(centres[[founders[n] for n in others]] - centres[u], axis=-1)
+                best = int(distance.argmin())
+                if distance[best] <= self.params.gate_m:
+                    owner[k] = others[best]
+                    views_of[others[best]].add(v)
+                    continue
+            owner[k] = len(founders)
+            founders.append(int(u))
+            views_of.append({v})
+        ids = np.arange(self._next_id, self._next_id + len(founders), dtype=np.int64)
+        self._next_id += len(founders)
+        # Adding rows may move those of the known people.
+        known = self._people.keys[rows[rows >= 0]]
+        self._people.rows(ids)
+        rows[rows >= 0] = self._people.find(known)
+        rows[strangers] = self._people.find(ids[owner])
+        return rows
+
+    def _update(self, rows: np.ndarray, centres: np.ndarray, now: float) -> None:
+        """Move the people seen to the mean of their sightings, smoothing their velocity."""
+        people = self._people.columns
+        n_people = len(self._people)
+        counts = np.bincount(rows, minlength=n_people)
+        seen = np.flatnonzero(counts)
+        totals = np.zeros((n_people, 3))
+        np.add.at(totals, rows, centres)
+        centre = totals[seen] / counts[seen, None]
+        dt = now - people["last_seen"][seen]
+        moving = (people["hits"][seen] > 0) & (dt > 1e-3)
+        who = seen[moving]
+        step = (centre[moving] - people["centre"][who]) / dt[moving, None]
+        speed = np.sqrt(np.square(step).sum(axis=1))
+        too_fast = speed > self.params.max_speed_m_s
+        step[too_fast] *= (self.params.max_speed_m_s / speed[too_fast])[:, None]
+        people["velocity"][who] = 0.7 * people["velocity"][who] + 0.3 * step
+        people["centre"][seen] = centre
+        people["last_seen"][seen] = now
+        people["hits"][seen] += 1
 
     def _forget(self, now: float) -> None:
-        horizon = now - self.params.forget_after_s
-        self._people = {g: p for g, p in self._people.items() if p.last_seen >= horizon}
+        self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)

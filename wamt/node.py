@@ -20,7 +20,7 @@ from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker
 from .joints import N_JOINTS
 from .merge import Strategy, Views
-from .pose import Frame
+from .pose import Frame, Sightings
 from .sensor import SensorModel
 
 __all__ = ["Node", "NodeStats"]
@@ -129,18 +129,18 @@ class Node:
         return merged
 
     def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
-        ids_per_frame = self.identities.assign(frames, now)
-        people = np.unique(np.concatenate(ids_per_frame)) if frames else np.zeros(0, np.int64)
-        people = people[people >= 0]
+        sightings = Sightings.of_frames(frames)
+        ids = self.identities.assign(sightings, now)
+        people = np.unique(ids[ids >= 0])
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(frames, ids_per_frame, people, now)
+        views = self._gather(sightings, ids, people, now)
         m = self.strategy(views)
         return Frame(
             cell=self.name,
-            timestamp=max(f.timestamp for f in frames),
+            timestamp=float(sightings.timestamps.max()),
             sequence=self._sequence,
-            user_ids=people.astype(np.int64),
+            user_ids=people,
             positions=m.positions,
             rotations=m.rotations,
             position_confidence=m.position_confidence,
@@ -148,41 +148,37 @@ class Node:
             weights=m.weights,
         )
 
-
-    def _gather(
-        self, frames: list[Frame], ids_per_frame: list[np.ndarray], people: np.ndarray, now: float
-    ) -> Views:
-        """Arrange the frames' users as (people, views, joints, ...) with confidence 0 where unseen."""
-        n_people, n_views = people.size, len(frames)
+    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, now: float) -> Views:
+        """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen."""
+        n_people, n_views = people.size, sightings.n_views
+        seen = np.flatnonzero(ids >= 0)
+        # The tracker matches a person at most once per view, so no two users share a place.
+        at = (np.searchsorted(people, ids[seen]), sightings.view[seen])
         positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
         rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
         pconf = np.zeros((n_people, n_views, N_JOINTS))
         rconf = np.zeros((n_people, n_views, N_JOINTS))
         weights = np.zeros((n_people, n_views, N_JOINTS))
         local_ids = np.full((n_people, n_views), -1, dtype=np.int64)
-        for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
-            users = np.flatnonzero(ids >= 0)
-            rows = np.searchsorted(people, ids[users])
-            positions[rows, v] = frame.positions[users]
-            rotations[rows, v] = frame.rotations[users]
-            pconf[rows, v] = frame.position_confidence[users]
-            rconf[rows, v] = frame.rotation_confidence[users]
-            weights[rows, v] = frame.weights[users]
-            local_ids[rows, v] = frame.user_ids[users]
-        cells = tuple(f.cell for f in frames)
-        models = [self.sensors.get(c) for c in cells]
+        positions[at] = sightings.positions[seen]
+        rotations[at] = sightings.rotations[seen]
+        pconf[at] = sightings.position_confidence[seen]
+        rconf[at] = sightings.rotation_confidence[seen]
+        weights[at] = sightings.weights[seen]
+        local_ids[at] = sightings.user_ids[seen]
+        models = [self.sensors.get(c) for c in sightings.cells]
         return Views(
             positions, rotations, pconf, rconf, weights,
-            person_ids=people, view_cells=cells, local_ids=local_ids,
-            view_times=np.array([f.timestamp for f in frames]),
+            person_ids=people, view_cells=sightings.cells, local_ids=local_ids,
+            view_times=sightings.timestamps,
             sensor_positions=np.stack([
                 self.world_from_cell[c].translation if m is not None else np.full(3, np.nan)
-                for c, m in zip(cells, models)
+                for c, m in zip(sightings.cells, models)
             ]),
             sensor_axes=np.stack([
                 quaternion.rotate(self.world_from_cell[c].rotation, _VIEW_AXIS) if m is not None
                 else np.full(3, np.nan)
-                for c, m in zip(cells, models)
+                for c, m in zip(sightings.cells, models)
             ]),
             noise_m=np.array([np.nan if m is None else m.noise_m for m in models]),
             noise_per_m2=np.array([np.nan if m is None else m.noise_per_m2 for m in models]),
