@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wamt import quaternion
+from wamt import merge, quaternion
 from wamt.calibration import Transform
 from wamt.errors import FrameError
 from wamt.identity import IdentityParams, IdentityTracker
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.node import Node
 from wamt.pose import Frame
+from wamt.sensor import sensor_model
 
 RATE = 30.0
 PERIOD = 1.0 / RATE
@@ -128,3 +129,24 @@ def test_frame_from_unknown_cell_is_rejected_by_name():
     n = node("a")
     with pytest.raises(FrameError, match="'zz'"):
         n.submit(frame("zz", 0.0, (0, 1, 2)), 0.0)
+
+
+def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
+    views = []
+    paper = merge.strategy("paper")
+
+    def recording(v):
+        views.append(v)
+        return paper(v)
+
+    n = Node("root", {"a": Transform.identity()}, RATE, strategy=recording,
+             sensors={"a": sensor_model("kinect-v2")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
+    # As a node does when its parent sends a new calibration.
+    n.world_from_cell = {"a": Transform.from_position_orientation((1.0, 0.0, 0.0), (90.0, 0.0, 0.0))}
+    n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD)
+    np.testing.assert_allclose(views[0].sensor_positions, [[0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(views[0].sensor_axes, [[0.0, 0.0, 1.0]], atol=1e-12)
+    np.testing.assert_allclose(views[1].sensor_positions, [[1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(views[1].sensor_axes, [[1.0, 0.0, 0.0]], atol=1e-12)
+    assert views[1].noise_m[0] == sensor_model("kinect-v2").noise_m

@@ -67,6 +67,8 @@ class Node:
     _last_merge: float = -math.inf
     _started: float | None = None
     _sequence: int = 0
+    _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
+    _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
 
     @property
     def period_s(self) -> float:
@@ -166,21 +168,33 @@ class Node:
         rconf[at] = sightings.rotation_confidence[seen]
         weights[at] = sightings.weights[seen]
         local_ids[at] = sightings.user_ids[seen]
-        models = [self.sensors.get(c) for c in sightings.cells]
+        sensors = self._sensor_rows(sightings.cells)
         return Views(
             positions, rotations, pconf, rconf, weights,
             person_ids=people, view_cells=sightings.cells, local_ids=local_ids,
             view_times=sightings.timestamps,
-            sensor_positions=np.stack([
-                self.world_from_cell[c].translation if m is not None else np.full(3, np.nan)
-                for c, m in zip(sightings.cells, models)
-            ]),
-            sensor_axes=np.stack([
-                quaternion.rotate(self.world_from_cell[c].rotation, _VIEW_AXIS) if m is not None
-                else np.full(3, np.nan)
-                for c, m in zip(sightings.cells, models)
-            ]),
-            noise_m=np.array([np.nan if m is None else m.noise_m for m in models]),
-            noise_per_m2=np.array([np.nan if m is None else m.noise_per_m2 for m in models]),
+            sensor_positions=sensors[:, 0:3],
+            sensor_axes=sensors[:, 3:6],
+            noise_m=sensors[:, 6],
+            noise_per_m2=sensors[:, 7],
             time=now,
         )
+
+    def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:
+        """(views, 8) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m and
+        noise_per_m2; NaN for a cell with no sensor model."""
+        transforms = tuple(map(self.world_from_cell.__getitem__, cells))
+        models = tuple(map(self.sensors.get, cells))
+        # The same cells mostly merge round after round, but the calibration can be replaced while the
+        # node runs (state from the parent): the rows hold for the very transforms and models they came from.
+        if (transforms, models) != self._sensor_sources:
+            has_model = np.array([m is not None for m in models])
+            rows = np.concatenate((
+                np.stack([t.translation for t in transforms]),
+                quaternion.rotate(np.stack([t.rotation for t in transforms]), _VIEW_AXIS),
+                np.array([(m.noise_m, m.noise_per_m2) if m is not None else (np.nan, np.nan) for m in models]),
+            ), axis=1)
+            rows[~has_model] = np.nan
+            rows.setflags(write=False)
+            self._sensor_sources, self._sensor_table = (transforms, models), rows
+        return self._sensor_table
