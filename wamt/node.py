@@ -20,7 +20,7 @@ from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker
 from .joints import N_JOINTS
 from .merge import Strategy, Views
-from .pose import Frame
+from .pose import Frame, Sightings
 from .sensor import SensorModel
 
 __all__ = ["Node", "NodeStats"]
@@ -67,6 +67,8 @@ class Node:
     _last_merge: float = -math.inf
     _started: float | None = None
     _sequence: int = 0
+    _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
+    _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
 
     @property
     def period_s(self) -> float:
@@ -129,18 +131,18 @@ class Node:
         return merged
 
     def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
-        ids_per_frame = self.identities.assign(frames, now)
-        people = np.unique(np.concatenate(ids_per_frame)) if frames else np.zeros(0, np.int64)
-        people = people[people >= 0]
+        sightings = Sightings.of_frames(frames)
+        ids = self.identities.assign(sightings, now)
+        people = np.unique(ids[ids >= 0])
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(frames, ids_per_frame, people, now)
+        views = self._gather(sightings, ids, people, now)
         m = self.strategy(views)
         return Frame(
             cell=self.name,
-            timestamp=max(f.timestamp for f in frames),
+            timestamp=float(sightings.timestamps.max()),
             sequence=self._sequence,
-            user_ids=people.astype(np.int64),
+            user_ids=people,
             positions=m.positions,
             rotations=m.rotations,
             position_confidence=m.position_confidence,
@@ -148,43 +150,51 @@ class Node:
             weights=m.weights,
         )
 
-
-    def _gather(
-        self, frames: list[Frame], ids_per_frame: list[np.ndarray], people: np.ndarray, now: float
-    ) -> Views:
-        """Arrange the frames' users as (people, views, joints, ...) with confidence 0 where unseen."""
-        n_people, n_views = people.size, len(frames)
+    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, now: float) -> Views:
+        """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen."""
+        n_people, n_views = people.size, sightings.n_views
+        seen = np.flatnonzero(ids >= 0)
+        # The tracker matches a person at most once per view, so no two users share a place.
+        at = (np.searchsorted(people, ids[seen]), sightings.view[seen])
         positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
         rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
         pconf = np.zeros((n_people, n_views, N_JOINTS))
         rconf = np.zeros((n_people, n_views, N_JOINTS))
         weights = np.zeros((n_people, n_views, N_JOINTS))
         local_ids = np.full((n_people, n_views), -1, dtype=np.int64)
-        for v, (frame, ids) in enumerate(zip(frames, ids_per_frame)):
-            users = np.flatnonzero(ids >= 0)
-            rows = np.searchsorted(people, ids[users])
-            positions[rows, v] = frame.positions[users]
-            rotations[rows, v] = frame.rotations[users]
-            pconf[rows, v] = frame.position_confidence[users]
-            rconf[rows, v] = frame.rotation_confidence[users]
-            weights[rows, v] = frame.weights[users]
-            local_ids[rows, v] = frame.user_ids[users]
-        cells = tuple(f.cell for f in frames)
-        models = [self.sensors.get(c) for c in cells]
+        positions[at] = sightings.positions[seen]
+        rotations[at] = sightings.rotations[seen]
+        pconf[at] = sightings.position_confidence[seen]
+        rconf[at] = sightings.rotation_confidence[seen]
+        weights[at] = sightings.weights[seen]
+        local_ids[at] = sightings.user_ids[seen]
+        sensors = self._sensor_rows(sightings.cells)
         return Views(
             positions, rotations, pconf, rconf, weights,
-            person_ids=people, view_cells=cells, local_ids=local_ids,
-            view_times=np.array([f.timestamp for f in frames]),
-            sensor_positions=np.stack([
-                self.world_from_cell[c].translation if m is not None else np.full(3, np.nan)
-                for c, m in zip(cells, models)
-            ]),
-            sensor_axes=np.stack([
-                quaternion.rotate(self.world_from_cell[c].rotation, _VIEW_AXIS) if m is not None
-                else np.full(3, np.nan)
-                for c, m in zip(cells, models)
-            ]),
-            noise_m=np.array([np.nan if m is None else m.noise_m for m in models]),
-            noise_per_m2=np.array([np.nan if m is None else m.noise_per_m2 for m in models]),
+            person_ids=people, view_cells=sightings.cells, local_ids=local_ids,
+            view_times=sightings.timestamps,
+            sensor_positions=sensors[:, 0:3],
+            sensor_axes=sensors[:, 3:6],
+            noise_m=sensors[:, 6],
+            noise_per_m2=sensors[:, 7],
             time=now,
         )
+
+    def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:
+        """(views, 8) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m and
+        noise_per_m2; NaN for a cell with no sensor model."""
+        transforms = tuple(map(self.world_from_cell.__getitem__, cells))
+        models = tuple(map(self.sensors.get, cells))
+        # The same cells mostly merge round after round, but the calibration can be replaced while the
+        # node runs (state from the parent): the rows hold for the very transforms and models they came from.
+        if (transforms, models) != self._sensor_sources:
+            has_model = np.array([m is not None for m in models])
+            rows = np.concatenate((
+                np.stack([t.translation for t in transforms]),
+                quaternion.rotate(np.stack([t.rotation for t in transforms]), _VIEW_AXIS),
+                np.array([(m.noise_m, m.noise_per_m2) if m is not None else (np.nan, np.nan) for m in models]),
+            ), axis=1)
+            rows[~has_model] = np.nan
+            rows.setflags(write=False)
+            self._sensor_sources, self._sensor_table = (transforms, models), rows
+        return self._sensor_table
