@@ -34,7 +34,7 @@ def frame(cell: str, t: float, users: dict[int, tuple[float, float]]) -> Frame:
 
 def assign(tracker: IdentityTracker, t: float, frames: list[Frame]) -> list[np.ndarray]:
     """The global ids of each frame's users, in the order of ``frames``."""
-    ids = tracker.assign(Sightings.of_frames(frames), t)
+    ids = tracker.assign(Sightings.of_frames(frames), t).ids
     return np.split(ids, np.cumsum([f.n_users for f in frames])[:-1]) if frames else []
 
 

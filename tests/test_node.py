@@ -83,9 +83,41 @@ def test_data_older_than_two_periods_is_invalid():
     merged = n.submit(frame("a", later, (0, 1, 2)), later)
     assert merged is not None
     assert n.alive_cells(later) == ["a"]
-    assert merged.n_users == 1
-    assert merged.positions[0, 3, 0] == pytest.approx(0.0)
+    seen = np.flatnonzero(merged.position_confidence.max(axis=1) == 1.0)
+    assert seen.size == 1 and merged.positions[seen[0], 3, 0] == pytest.approx(0.0)
+    assert np.all(merged.weights[seen[0]] == 1.0)
+    # The person only the stale cell saw is at most the strategy's brief prediction, never its data.
+    others = np.delete(np.arange(merged.n_users), seen)
+    assert np.all(merged.position_confidence[others] <= 0.25)
 
+
+def test_a_person_out_of_sight_for_a_moment_is_predicted_while_in_view_and_then_dropped():
+    def watched(name: str) -> Node:
+        # A sensor at the origin looking along +Z: it covers 2 m ahead, not 2.5 m aside at 0.3 m depth.
+        return Node("root", {"a": Transform.identity()}, RATE,
+                    merge.strategy(name), sensors={"a": sensor_model("kinect-v2")},
+                    identities=IdentityTracker(IdentityParams(confirm_after=1)))
+
+    n = watched("wamt")
+    for k in range(10):
+        merged = n.submit(frame("a", k * PERIOD, (0.03 * k, 1, 2)), k * PERIOD)
+    assert merged.n_users == 1
+    gap = n.submit(frame("a", 10 * PERIOD), 10 * PERIOD)
+    assert gap.n_users == 1 and gap.position_confidence.max() == 0.25
+    assert gap.positions[0, 3, 0] > 0.03 * 9
+    for k in range(11, 30):
+        later = n.submit(frame("a", k * PERIOD), k * PERIOD)
+    assert later.is_empty
+    # A strategy that cannot predict leaves the person out at once.
+    paper = watched("paper")
+    for k in range(10):
+        paper.submit(frame("a", k * PERIOD, (0.03 * k, 1, 2)), k * PERIOD)
+    assert paper.submit(frame("a", 10 * PERIOD), 10 * PERIOD).is_empty
+    # So does wamt for a person whose predicted place no sensor covers: they walked out of view.
+    aside = watched("wamt")
+    for k in range(10):
+        aside.submit(frame("a", k * PERIOD, (2.5, 1, 0.3)), k * PERIOD)
+    assert aside.submit(frame("a", 10 * PERIOD), 10 * PERIOD).is_empty
 
 def test_cells_are_brought_into_the_world_frame_with_their_calibration():
     n = node("a", "b", b=np.array([2.0, 0.0, 0.0]))

@@ -23,7 +23,7 @@ from . import quaternion as quat
 from .calibration import Transform
 from .errors import WamtError
 from .gait import Gait
-from .identity import IdentityTracker
+from .identity import Assignment, IdentityTracker
 from .joints import N_JOINTS
 from .merge import STRATEGIES, Merged, Strategy, Views, strategy
 from .node import Node
@@ -221,11 +221,11 @@ class TimedIdentityTracker(IdentityTracker):
 
     last_s: float = math.nan
 
-    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
+    def assign(self, sightings: Sightings, now: float) -> Assignment:
         started = time.perf_counter()
-        ids = super().assign(sightings, now)
+        answer = super().assign(sightings, now)
         self.last_s = time.perf_counter() - started
-        return ids
+        return answer
 
 
 def _merge_round(scene: Scene, node: Node, round_: int) -> float:

@@ -13,7 +13,7 @@ from . import merge, quaternion
 from . import node as node_module
 from .calibration import transform_frame
 from .clock import VirtualClock
-from .identity import IdentityTracker, body_centres
+from .identity import Assignment, IdentityTracker, body_centres
 from .joints import N_JOINTS, joint_index
 from .node import Node
 from .pose import Frame, Sightings
@@ -84,7 +84,7 @@ class _Run:
 
     outputs: list[tuple[float, Frame]]
     arrivals: list[tuple[float, Frame]]
-    identities: list[np.ndarray]
+    identities: list[Assignment]
 
 
 class _RecordedIdentities(IdentityTracker):
@@ -92,23 +92,23 @@ class _RecordedIdentities(IdentityTracker):
 
     def __init__(self) -> None:
         super().__init__()
-        self.answers: list[np.ndarray] = []
+        self.answers: list[Assignment] = []
 
-    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
-        ids = super().assign(sightings, now)
-        self.answers.append(ids)
-        return ids
+    def assign(self, sightings: Sightings, now: float) -> Assignment:
+        answer = super().assign(sightings, now)
+        self.answers.append(answer)
+        return answer
 
 
 class _ReplayedIdentities(IdentityTracker):
     """The answers of a recorded association, in order: identities depend on the cell frames alone,
     which a replay feeds in exactly as before."""
 
-    def __init__(self, answers: list[np.ndarray]) -> None:
+    def __init__(self, answers: list[Assignment]) -> None:
         super().__init__()
         self._answers = iter(answers)
 
-    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
+    def assign(self, sightings: Sightings, now: float) -> Assignment:
         return next(self._answers)
 
 

@@ -386,7 +386,7 @@ def _weighted_mean(
     safe = np.where(total > 0, total, 1.0)
     mean = np.einsum("pvj,pvjk->pjk", w, np.nan_to_num(pos)) / safe[..., None]
     mean = np.where((total > 0)[..., None], mean, np.nan)
-    confidence = np.where(keep, conf, 0.0).max(axis=1)
+    confidence = np.where(keep, conf, 0.0).max(axis=1, initial=0.0)
     count = np.where(keep, weights, 0.0).sum(axis=1)
     return mean, np.where(total > 0, 1.0 / safe, np.inf), confidence, count
 
@@ -396,6 +396,8 @@ def _mean_rotations(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence."""
     usable = keep & (conf > 0) & np.isfinite(rot).all(axis=-1)
+    if rot.shape[1] == 0:
+        return np.full((rot.shape[0], N_JOINTS, 4), np.nan), np.zeros((rot.shape[0], N_JOINTS))
     w = np.where(usable, 1.0 / var, 0.0)
     q = np.where(usable[..., None], rot, 0.0)
     anchor = np.take_along_axis(q, np.argmax(w, axis=1)[:, None, :, None], axis=1)[:, 0]

@@ -24,7 +24,7 @@ from .joints import joint_index
 from .pose import Sightings
 from .table import KeyedTable, pair_keys
 
-__all__ = ["IdentityParams", "IdentityTracker", "body_centres"]
+__all__ = ["Assignment", "IdentityParams", "IdentityTracker", "body_centres"]
 
 _CORE = np.array([joint_index(n) for n in ("torso", "waist", "neck", "left_hip", "right_hip")])
 
@@ -59,6 +59,17 @@ def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.n
     return total / np.maximum(count, 1)[:, None]
 
 
+@dataclass(frozen=True, eq=False)
+class Assignment:
+    """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
+    confirmed; ``unseen`` (k,) the confirmed people no cell saw in this merge who are not lost yet, and
+    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres."""
+
+    ids: np.ndarray
+    unseen: np.ndarray
+    unseen_centres: np.ndarray
+
+
 def _people_table() -> KeyedTable:
     return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hits": 0})
 
@@ -81,9 +92,9 @@ class IdentityTracker:
     _cell_codes: dict[str, int] = field(default_factory=dict)
     _next_id: int = 1
 
-    def assign(self, sightings: Sightings, now: float) -> np.ndarray:
-        """Global id (users,) int64 of each stacked user; -1 for users who are not yet confirmed people
-        (they are left out of the merge)."""
+    def assign(self, sightings: Sightings, now: float) -> Assignment:
+        """The global id of each stacked user (-1 for users who are not yet confirmed people: they are left
+        out of the merge), and the people out of sight for less than ``lost_after_s``."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
         codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in sightings.cells],
@@ -103,8 +114,12 @@ class IdentityTracker:
         current[paired] = True
         self._pairing.keep(current)
         self._update(rows, centres, now)
-        confirmed = self._people.columns["hits"][rows] >= self.params.confirm_after
-        return np.where(confirmed, ids, -1)
+        people = self._people.columns
+        confirmed = people["hits"] >= self.params.confirm_after
+        since = now - people["last_seen"]
+        unseen = confirmed & (since > 0.0) & (since <= self.params.lost_after_s)
+        centres = people["centre"][unseen] + people["velocity"][unseen] * since[unseen, None]
+        return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen], centres)
 
     def _match(
         self, view: np.ndarray, n_views: int, before: np.ndarray, centres: np.ndarray, now: float

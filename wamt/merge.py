@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from . import quaternion
+from .joints import N_JOINTS
 
 __all__ = ["Views", "Merged", "Strategy", "STRATEGIES", "merge_paper", "strategy"]
 
@@ -135,6 +136,11 @@ def _paper_rotations(
 
 def merge_paper(views: Views) -> Merged:
     """Schönauer and Kaufmann (2011): highest confidence only, blended by sensor count."""
+    if views.positions.shape[1] == 0:
+        n_people = views.positions.shape[0]
+        nothing = np.zeros((n_people, N_JOINTS))
+        return Merged(np.full((n_people, N_JOINTS, 3), np.nan), np.full((n_people, N_JOINTS, 4), np.nan),
+                      nothing, nothing.copy(), nothing.copy())
     positions, pconf, weights = _paper_positions(views.positions, views.position_confidence, views.weights)
     rotations, rconf = _paper_rotations(views.rotations, views.rotation_confidence, views.weights)
     return Merged(positions, rotations, pconf, rconf, weights)

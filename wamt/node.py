@@ -132,22 +132,29 @@ class Node:
 
     def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
         sightings = Sightings.of_frames(frames)
-        ids = self.identities.assign(sightings, now)
-        people = np.unique(ids[ids >= 0])
+        answer = self.identities.assign(sightings, now)
+        ids = answer.ids
+        # A tracker drops people for a moment now and then (at the edge of its view, handing over): people
+        # not seen but predicted inside a sensor's view stay in the merge, and a strategy that can predict
+        # them (wamt bridges short gaps) keeps them in the output. Whoever walked out of every view goes.
+        people = np.union1d(ids[ids >= 0], answer.unseen[self._covered(answer.unseen_centres)])
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
         views = self._gather(sightings, ids, people, now)
         m = self.strategy(views)
+        placed = m.position_confidence.max(axis=1) > 0
+        if not placed.any():
+            return Frame.empty(self.name, now, self._sequence)
         return Frame(
             cell=self.name,
-            timestamp=float(sightings.timestamps.max()),
+            timestamp=float(sightings.timestamps.max()) if frames else now,
             sequence=self._sequence,
-            user_ids=people,
-            positions=m.positions,
-            rotations=m.rotations,
-            position_confidence=m.position_confidence,
-            rotation_confidence=m.rotation_confidence,
-            weights=m.weights,
+            user_ids=people[placed],
+            positions=m.positions[placed],
+            rotations=m.rotations[placed],
+            position_confidence=m.position_confidence[placed],
+            rotation_confidence=m.rotation_confidence[placed],
+            weights=m.weights[placed],
         )
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, now: float) -> Views:
@@ -180,6 +187,16 @@ class Node:
             time=now,
         )
 
+    def _covered(self, points: np.ndarray) -> np.ndarray:
+        """(k,) whether world points (k, 3) lie in the view of a cell whose sensor model is known."""
+        covered = np.zeros(points.shape[0], dtype=bool)
+        if points.shape[0] == 0:
+            return covered
+        for cell, model in self.sensors.items():
+            if cell in self.world_from_cell:
+                covered |= model.covers(self.world_from_cell[cell].inverse().apply_points(points))
+        return covered
+
     def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:
         """(views, 8) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m and
         noise_per_m2; NaN for a cell with no sensor model."""
@@ -187,6 +204,8 @@ class Node:
         models = tuple(map(self.sensors.get, cells))
         # The same cells mostly merge round after round, but the calibration can be replaced while the
         # node runs (state from the parent): the rows hold for the very transforms and models they came from.
+        if not cells:
+            return np.zeros((0, 8))
         if (transforms, models) != self._sensor_sources:
             has_model = np.array([m is not None for m in models])
             rows = np.concatenate((

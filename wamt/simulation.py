@@ -71,15 +71,13 @@ def observe(
     az = np.degrees(np.abs(np.arctan2(positions_s[..., 0], safe)))
     el = np.degrees(np.abs(np.arctan2(positions_s[..., 1], safe)))
     in_front = depth > 1e-6
-    in_range = (depth >= model.range_min_m) & (depth <= model.range_max_m)
-    in_fov = (az <= model.fov_h_deg / 2) & (el <= model.fov_v_deg / 2)
     near_range = (depth >= model.range_min_m - INFERRED_RANGE_MARGIN_M) & (
         depth <= model.range_max_m + INFERRED_RANGE_MARGIN_M
     )
     near_fov = (az <= model.fov_h_deg / 2 + model.inferred_margin_deg) & (
         el <= model.fov_v_deg / 2 + model.inferred_margin_deg
     )
-    seen = in_front & in_range & in_fov
+    seen = model.covers(positions_s)
     inferred = in_front & near_range & near_fov & ~seen
     confidence = np.where(seen, 1.0, np.where(inferred, 0.5, 0.0))
     sigma = model.noise_m + model.noise_per_m2 * depth**2
