@@ -7,13 +7,12 @@ decisions), so a node makes its own from a factory in :data:`STRATEGIES`.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
 import numpy as np
-
-from . import quaternion
 
 __all__ = ["Views", "Merged", "Strategy", "STRATEGIES", "merge_paper", "strategy"]
 
@@ -85,26 +84,52 @@ class Merged:
 Strategy = Callable[[Views], Merged]
 
 
+# Just below one: arccos then stays above 1.5e-8, where sin(t theta) / sin(theta) is t to rounding, so the
+# slerp weights need no lerp fallback for (nearly) parallel quaternions and never divide by zero.
+_BELOW_ONE = np.nextafter(1.0, 0.0)
+_LOWEST = np.finfo(np.float64).min
+_SMALLEST = np.finfo(np.float64).smallest_subnormal
+
+
+def _by_view(a: np.ndarray) -> np.ndarray:
+    """(people, views, joints, *components) -> (views, *components, people * joints): one row per
+    (person, joint), components first so that per-row factors broadcast without a trailing axis."""
+    n_people, n_views, n_joints = a.shape[:3]
+    return a.transpose(1, *range(3, a.ndim), 0, 2).reshape(n_views, *a.shape[3:], n_people * n_joints)
+
+
+@functools.cache
+def _lower_ones(n: int) -> np.ndarray:
+    """The n x n lower triangle of ones, read-only: its product with n values gives their running sums."""
+    ones = np.tri(n)
+    ones.setflags(write=False)
+    return ones
+
+
 def _highest(confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The highest confidence per (person, joint) over the views, and which views have it (> 0)."""
-    best = confidence.max(axis=1, initial=0.0)
-    return best, (confidence == best[:, None, :]) & (best[:, None, :] > 0.0)
+    """The highest confidence per row over the views (axis 0), and which views have it (> 0)."""
+    best = confidence.max(axis=0, initial=0.0)
+    return best, (confidence == best) & (best > 0.0)
 
 
 def _paper_positions(
     positions: np.ndarray, confidence: np.ndarray, weights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's rule for positions: pulling a running result towards each kept value by
-    ``w / (weights so far + w)`` ends at the kept values' weighted mean, so it is computed as that."""
+    ``w / (weights so far + w)`` ends at the kept values' weighted mean, so it is computed as that.
+    positions (views, 3, rows), confidence and weights (views, rows) -> positions (rows, 3), confidence
+    and total weight (rows)."""
     best, keep = _highest(confidence)
-    w = np.where(keep, weights, 0.0)
-    total = w.sum(axis=1)
-    mean = np.einsum("pvj,pvjd->pjd", w, np.where(keep[..., None], positions, 0.0))
-    mean /= np.where(total > 0.0, total, 1.0)[..., None]
-    # Kept values that all weigh nothing: like the running blend, the last one stands.
-    last = keep.shape[1] - 1 - np.argmax(keep[:, ::-1], axis=1)
-    last_value = np.take_along_axis(positions, last[:, None, :, None], axis=1)[:, 0]
-    result = np.where((total > 0.0)[..., None], mean, np.where(keep.any(axis=1)[..., None], last_value, np.nan))
+    w = weights * keep
+    total = w.sum(axis=0)
+    # Unseen values are NaN, and NaN times a zero weight is NaN: finite stand-ins that weigh nothing.
+    x = np.fmax(positions, _LOWEST)
+    result = np.full((total.size, x.shape[1]), np.nan)
+    np.divide(np.einsum("vn,vdn->dn", w, x), total, out=result.T, where=total > 0.0)
+    # Kept values that all weigh nothing never pull the first one away. A total > 0 implies best > 0.
+    if np.count_nonzero(total) < np.count_nonzero(best):
+        rows = np.flatnonzero((total == 0.0) & (best > 0.0))
+        result[rows] = x[keep.argmax(axis=0)[rows], :, rows]
     return result, best, total
 
 
@@ -113,31 +138,58 @@ def _paper_rotations(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The paper's rule for rotations: keep the highest confidence; the first kept value starts the
     result and each further one pulls it towards itself by ``w / (weights so far + w)`` (slerp).
-    values (people, views, joints, 4), confidence and weights (people, views, joints)."""
-    n_people, n_views, n_joints, dim = values.shape
+    values (views, 4, rows), confidence and weights (views, rows) -> rotations (rows, 4), confidence (rows).
+
+    One slerp per view over every row: a row starts as its first view's value if it keeps it, else as zero,
+    which the view of its first kept value pulls all the way there whatever its weight; views whose value
+    a row does not keep pull it by 0, which leaves it exactly as it is.
+    """
+    n_views, _, n_rows = values.shape
     best, keep = _highest(confidence)
-    result = np.full((n_people, n_joints, dim), np.nan)
-    total = np.zeros((n_people, n_joints))
-    for v in range(n_views):
-        k = keep[:, v]
-        w = np.where(k, weights[:, v], 0.0)
-        new_total = total + w
-        ratio = np.divide(w, new_total, out=np.zeros_like(w), where=new_total > 0.0)
-        first = k & (total == 0.0)
-        start = np.where(first[..., None], values[:, v], result)
-        if (k & ~first).any():
-            blended = quaternion.slerp(np.where(np.isnan(start), values[:, v], start), values[:, v], ratio)
-            start = np.where((k & ~first)[..., None], blended, start)
-        result = start
-        total = new_total
+    w = weights * keep
+    # Weights so far, as a product with a triangle of ones: np.cumsum along the views costs 3x as much.
+    totals = _lower_ones(n_views) @ w
+    pulls = np.empty((2, n_views, n_rows))  # 1 - t and t
+    np.divide(w, np.maximum(totals, _SMALLEST, out=totals), out=pulls[1])
+    pulls[1, keep.argmax(axis=0), np.arange(n_rows)] = 1.0  # even a first kept value that weighs nothing
+    np.subtract(1.0, pulls[1], out=pulls[0])
+    # Unseen values are NaN, and NaN times a zero pull is NaN: finite stand-ins (their pull is 0).
+    q = np.fmin(values, 2.0)
+    q[0] *= keep[0]
+    # Each step leaves the result in place of the view it blended in, so a and b are neighbours.
+    dot_terms, d = np.empty((4, n_rows)), np.empty(n_rows)
+    # theta, (1 - t) theta and t theta, then their sines in place: one call for the three.
+    x = np.empty((3, n_rows))
+    sin_theta, ab_weights, b_weight = x[0], x[1:], x[2]
+    for k in range(1, n_views):
+        a, b = q[k - 1], q[k]
+        # Summed from +0.0 like the reference, so that a zero dot is +0.0 and does not flip b.
+        dot = np.multiply(a, b, out=dot_terms).sum(axis=0, initial=0.0)
+        np.minimum(np.abs(dot, out=d), _BELOW_ONE, out=d)
+        np.multiply(pulls[:, k], np.arccos(d, out=x[0]), out=ab_weights)
+        np.sin(x, out=x)
+        np.divide(ab_weights, sin_theta, out=ab_weights)
+        # Towards -b where a.b < 0: the shorter arc.
+        np.copysign(b_weight, dot, out=b_weight)
+        pair = q[k - 1:k + 1]
+        np.multiply(pair, ab_weights[:, None], out=pair)
+        np.add(a, b, out=b)
+    result = q[-1].T.copy()
+    result[best == 0.0] = np.nan
     return result, best
 
 
 def merge_paper(views: Views) -> Merged:
     """Schönauer and Kaufmann (2011): highest confidence only, blended by sensor count."""
-    positions, pconf, weights = _paper_positions(views.positions, views.position_confidence, views.weights)
-    rotations, rconf = _paper_rotations(views.rotations, views.rotation_confidence, views.weights)
-    return Merged(positions, rotations, pconf, rconf, weights)
+    n_people, _, n_joints = views.weights.shape
+    weights = _by_view(views.weights)
+    positions, pconf, total = _paper_positions(
+        _by_view(views.positions), _by_view(views.position_confidence), weights
+    )
+    rotations, rconf = _paper_rotations(_by_view(views.rotations), _by_view(views.rotation_confidence), weights)
+    shape = (n_people, n_joints)
+    return Merged(positions.reshape(*shape, 3), rotations.reshape(*shape, 4), pconf.reshape(shape),
+                  rconf.reshape(shape), total.reshape(shape))
 
 
 def _paper(settings: Any = None, reference: frozenset[str] = frozenset()) -> Strategy:
