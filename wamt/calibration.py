@@ -48,8 +48,10 @@ class Transform:
         translation.setflags(write=False)
         object.__setattr__(self, "rotation", rotation)
         object.__setattr__(self, "translation", translation)
-        # Points are mapped on every frame of every cell: a matrix product is several times cheaper.
+        # Points and rotations are mapped on every frame of every cell: matrix products are several times
+        # cheaper. R * q is linear in q: the columns of its matrix are R times the unit quaternions.
         object.__setattr__(self, "_matrix_t", quat.to_matrix(rotation).T.copy())
+        object.__setattr__(self, "_product_t", quat.multiply(rotation, np.eye(4)))
 
     @classmethod
     def identity(cls) -> Transform:
@@ -80,7 +82,7 @@ class Transform:
 
     def apply_rotations(self, rotations: np.ndarray) -> np.ndarray:
         """Map orientations (..., 4) xyzw from child to parent coordinates: q_parent = R * q."""
-        return quat.multiply(self.rotation, rotations)
+        return np.asarray(rotations, dtype=np.float64) @ self._product_t
 
 
 def compose(a: Transform, b: Transform) -> Transform:
