@@ -110,11 +110,14 @@ def root_round_s(cells: int, people: int, rounds: int = 200) -> float:
     """Mean seconds of one merge round at a root: decode ``cells`` messages of ``people`` each, merge."""
     clock = VirtualClock()
     node = Node("root", {f"c{i}": Transform.identity() for i in range(cells)}, RATE_HZ)
+    times = [clock.now() + r / RATE_HZ for r in range(rounds)]
+    # What the children sent, made beforehand: only the root's own work is timed.
+    messages = [[encode_frame(person_frame(f"c{i}", now, r + 1, people)) for i in range(cells)]
+                for r, now in enumerate(times)]
     started = time.perf_counter()
-    for r in range(rounds):
-        now = clock.now() + r / RATE_HZ
-        for i in range(cells):
-            node.submit(decode_frame(encode_frame(person_frame(f"c{i}", now, r + 1, people))), now)
+    for now, sent in zip(times, messages):
+        for message in sent:
+            node.submit(decode_frame(message), now)
     return (time.perf_counter() - started) / rounds
 
 
