@@ -1,5 +1,5 @@
-"""Several hosts on one machine: a root and three node "PCs" in network namespaces joined by veth links
-with netem delay and loss; a node is killed and restarted mid-stream while the others keep tracking."""
+"""Several hosts on one machine: a root and three node "PCs" in network namespaces joined by links with
+delay and loss; a node is killed and restarted mid-stream while the others keep tracking."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import re
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -38,24 +37,17 @@ def _ip(*args: str) -> None:
     subprocess.run(["ip", *args], check=True, timeout=10, capture_output=True)
 
 
-def _netem(namespace: str, device: str) -> bool:
-    """Add 5 ms +- 1 ms delay and 1 % loss to ``device``; False when the kernel has no netem."""
-    cmd = ["tc", "-n", namespace, "qdisc", "add", "dev", device, "root", "netem",
-           "delay", "5ms", "1ms", "loss", "1%"]
-    result = subprocess.run(cmd, timeout=10, capture_output=True, text=True)
-    if result.returncode != 0 and "unknown" not in result.stderr:
-        raise RuntimeError(f"{' '.join(cmd)} failed: {result.stderr}")
-    return result.returncode == 0
-
-
 @pytest.fixture
-def hosts():
-    """Namespaces "r" (the root's PC) and "1".."3", each node PC linked to the root by its own veth."""
+def hosts(tmp_path):
+    """Namespaces "r" (the root's PC) and "1".."3", each node PC joined to the root by its own link with
+    5 ms +- 1 ms delay each way and 1 % loss (TUN devices and the relay of impairment.py)."""
     tag = f"w{os.getpid() % 100000}"
     names = {k: f"{tag}{k}" for k in ("r", "1", "2", "3")}
     reason = None
     if os.geteuid() != 0:
         reason = "network namespaces need root"
+    elif not Path("/dev/net/tun").exists():
+        reason = "no /dev/net/tun for the impaired links"
     else:
         try:
             _ip("netns", "add", names["r"])
@@ -65,28 +57,45 @@ def hosts():
         if os.environ.get("CI") == "true":
             pytest.fail(f"{reason}; the namespace test must run when CI=true")
         pytest.skip(reason)
-    impaired = True
+    devices = [(f"{tag}r{i}", f"{tag}c{i}") for i in ("1", "2", "3")]
+    relay = None
     try:
+        for pair in devices:
+            for device in pair:
+                _ip("tuntap", "add", "dev", device, "mode", "tun")
+        relay = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("impairment.py")), "--seconds", "60",
+             *[d for pair in devices for d in pair]],
+            stdout=subprocess.PIPE, stderr=(tmp_path / "impairment.log").open("w"), text=True)
+        assert relay.stdout is not None and relay.stdout.readline().strip() == "ready", "the relay did not start"
         _ip("-n", names["r"], "link", "set", "lo", "up")
-        for i in ("1", "2", "3"):
-            ns, a, b = names[i], f"{tag}r{i}", f"{tag}c{i}"
+        for i, (root_side, node_side) in zip(("1", "2", "3"), devices):
+            ns = names[i]
             _ip("netns", "add", ns)
             _ip("-n", ns, "link", "set", "lo", "up")
-            _ip("link", "add", a, "netns", names["r"], "type", "veth", "peer", "name", b, "netns", ns)
-            _ip("-n", names["r"], "addr", "add", f"10.77.{i}.1/24", "dev", a)
-            _ip("-n", ns, "addr", "add", f"10.77.{i}.2/24", "dev", b)
-            _ip("-n", names["r"], "link", "set", a, "up")
-            _ip("-n", ns, "link", "set", b, "up")
-            for where, dev in ((names["r"], a), (ns, b)):
-                impaired &= _netem(where, dev)
-        if not impaired:
-            # Some kernels (containers) lack the netem qdisc: the hosts are still real, only unimpaired.
-            warnings.warn("tc netem is not available in this kernel: links run without delay and loss",
-                          stacklevel=1)
+            for where, device, own, other in ((names["r"], root_side, "1", "2"), (ns, node_side, "2", "1")):
+                _ip("link", "set", device, "netns", where)
+                _ip("-n", where, "addr", "add", f"10.77.{i}.{own}", "peer", f"10.77.{i}.{other}", "dev", device)
+                _ip("-n", where, "link", "set", device, "up")
         yield names
     finally:
         for ns in names.values():
             subprocess.run(["ip", "netns", "del", ns], timeout=10, capture_output=True)
+        for pair in devices:
+            for device in pair:  # those never moved into a namespace
+                subprocess.run(["ip", "tuntap", "del", "dev", device, "mode", "tun"], timeout=10,
+                               capture_output=True)
+        if relay is not None:
+            # With its devices gone the relay stops by itself and says what it carried.
+            try:
+                relay.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                relay.kill()
+                relay.wait(timeout=10)
+    carried = (tmp_path / "impairment.log").read_text()
+    print(carried)
+    match = re.search(r"carried (\d+) packets, dropped (\d+)", carried)
+    assert match and int(match[1]) > 0 and int(match[2]) > 0, f"the links were not impaired: {carried}"
 
 
 def wait_for_tracking(received: Path, timeout_s: float) -> None:
