@@ -1,2 +1,2 @@
-# iproute2's ip (netns, veth) and tc (netem) for tests/test_netns.py, which makes its own hosts.
+# iproute2's ip (netns, tuntap) for tests/test_netns.py, which makes its own hosts and impaired links.
 apt_install iproute2
