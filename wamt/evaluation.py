@@ -13,7 +13,7 @@ from . import merge, quaternion
 from . import node as node_module
 from .calibration import transform_frame
 from .clock import VirtualClock
-from .identity import Assignment, IdentityTracker, body_centres
+from .identity import Assignment, IdentityTracker
 from .joints import N_JOINTS, joint_index
 from .node import Node
 from .pose import Frame, Sightings
@@ -115,6 +115,7 @@ class _ReplayedIdentities(IdentityTracker):
 EPOCH_S = 1_700_000_000.0
 _TORSO = joint_index("torso")
 _MATCH_GATE_M = 1.0
+_KEEP_BONUS_M = 0.1
 
 
 def evaluate(
@@ -240,27 +241,33 @@ def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) 
     confidence = np.zeros((n_frames, n_people, N_JOINTS))
     ids = np.full((n_frames, n_people), -1, dtype=np.int64)
     true_p = np.full((n_frames, n_people, N_JOINTS, 3), np.nan)
+    previous = np.full(n_people, -1, dtype=np.int64)
     for k, frame in enumerate(frames):
         true_p[k] = truth.at(frame.timestamp)
-        rows, cols = _match(true_p[k], frame)
+        rows, cols = _match(true_p[k], frame, previous)
         positions[k, rows] = frame.positions[cols]
         confidence[k, rows] = frame.position_confidence[cols]
         ids[k, rows] = frame.user_ids[cols]
+        previous = np.where(ids[k] >= 0, ids[k], previous)
     views, nearest = truth.views(true_p)
     times = np.array([f.timestamp for f in frames]) - EPOCH_S
     emitted_s = np.asarray(emitted) - EPOCH_S
     return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest)
 
 
-def _match(truth_p: np.ndarray, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (true people) and columns (frame users) paired by nearest body centre within a gate."""
+def _match(truth_p: np.ndarray, frame: Frame, previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (true people) and columns (frame users) paired by the mean joint distance of their poses,
+    within a gate, each true person keeping the output id it had before (``previous``, -1: none) while
+    that is nearly as good: two people passing through the same spot must not look like an id switch."""
     if frame.is_empty or truth_p.shape[0] == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    centres = body_centres(frame.positions, frame.position_confidence)
-    cost = np.linalg.norm(np.nanmean(truth_p, axis=1)[:, None] - centres[None], axis=-1)
-    cost = np.where(np.isfinite(cost), cost, 1e6)
+    apart = np.linalg.norm(truth_p[:, None] - frame.positions[None], axis=-1)  # (true, users, joints)
+    known = np.isfinite(apart)
+    cost = np.where(known, apart, 0.0).sum(axis=-1) / np.maximum(known.sum(axis=-1), 1)
+    cost = np.where(known.any(axis=-1), cost, 1e6)
+    cost = cost - _KEEP_BONUS_M * (previous[:, None] == frame.user_ids[None])
     rows, cols = linear_sum_assignment(cost)
-    keep = cost[rows, cols] <= _MATCH_GATE_M
+    keep = cost[rows, cols] <= _MATCH_GATE_M - _KEEP_BONUS_M * (previous[rows] == frame.user_ids[cols])
     return rows[keep], cols[keep]
 
 
