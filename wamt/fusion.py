@@ -114,7 +114,7 @@ _JUMP_SCORE = 0.5
 # Labels jump (or stay) when the limbs lie at least _JUMP_MIN_M (mean, m) closer to last time's with
 # left and right exchanged (as labelled), and at most _JUMP_RATIO of the other distance.
 _JUMP_MIN_M = 0.08
-_JUMP_RATIO = 0.5
+_JUMP_RATIO = 0.55
 _JUMP_MIN_JOINTS = 6
 _STEADY_MAX_M = 0.12
 _SETTLE_MERGES = 5
