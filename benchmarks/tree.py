@@ -3,7 +3,7 @@
 Run: ``python benchmarks/tree.py [--seconds 10]``. Latency: 16 cells at 60 Hz on 4 leaf nodes under
 2 middle nodes under the root, one process per node, linked over loopback TCP; a cell's frame
 carries its read time, and the root's sink measures how long after the newest contributing cell
-frame the merged frame reaches it. Load: the root's cost per merge round (decode every child's
+frame each merged frame with news reaches it. Load: the root's cost per merge round (decode every child's
 message, submit, merge) for cells x people, on one core, giving the highest rate it sustains.
 """
 
@@ -52,6 +52,19 @@ class SyntheticCell:
         return person_frame(self.name, time.time(), self._sequence)
 
 
+class FirstArrival:
+    """The root's sink: how long after its newest cell frame each merged frame with news arrives. A merge
+    that repeats what an earlier one showed (no child had anything new) brings no cell frame to the output."""
+
+    def __init__(self, latencies: list[float]):
+        self.latencies, self._newest = latencies, -float("inf")
+
+    def __call__(self, frame: Frame) -> None:
+        if frame.n_users and frame.timestamp > self._newest:
+            self.latencies.append(time.time() - frame.timestamp)
+            self._newest = frame.timestamp
+
+
 def run_node(name: str, cells: list[str], children: list[str], listen: int | None, parent: int | None,
              seconds: float, results: mp.Queue | None) -> None:
     async def main() -> None:
@@ -64,7 +77,7 @@ def run_node(name: str, cells: list[str], children: list[str], listen: int | Non
             uplink = Uplink(context, name, ("127.0.0.1", parent), None)
             sinks.append(uplink.send)
         else:
-            sinks.append(lambda f: latencies.append(time.time() - f.timestamp) if f.n_users else None)
+            sinks.append(FirstArrival(latencies))
         if listen is not None:
             downlink = Downlink(context, name, ("127.0.0.1", listen), tuple(children), None)
             downlink.open()

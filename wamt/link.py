@@ -18,6 +18,7 @@ of both ends); a child whose key is not its parent's list is refused and logged.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 from collections.abc import Callable
@@ -113,6 +114,7 @@ class Uplink:
         self.has_state = False
         self._session = os.urandom(SESSION_BYTES)
         self._pending: bytes | None = None
+        self._wake = asyncio.Event()
         self._sock = context.socket(zmq.DEALER)
         self._sock.routing_id = name.encode("utf-8")
         _bound(self._sock)
@@ -157,6 +159,7 @@ class Uplink:
         if self._pending is not None:
             self.stats.replaced += 1
         self._pending = message
+        self._wake.set()
 
     async def _flush(self) -> None:
         next_hello = 0.0
@@ -165,10 +168,12 @@ class Uplink:
             if not self.has_state and self._pending is None and loop.time() >= next_hello:
                 self._offer(HELLO + self._session)
                 next_hello = loop.time() + HELLO_PERIOD_S
-            ready = await self._sock.poll(_POLL_MS, zmq.POLLOUT) if self._pending is not None else None
             if self._pending is None:
-                await asyncio.sleep(_POLL_MS / 1000)
-            elif ready and _try_send(self._sock, self._pending):
+                # Woken the moment a frame cannot go at once, so that it waits no longer than the queue.
+                self._wake.clear()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._wake.wait(), HELLO_PERIOD_S)
+            elif await self._sock.poll(_POLL_MS, zmq.POLLOUT) and _try_send(self._sock, self._pending):
                 self._pending = None
                 self.stats.sent += 1
 
