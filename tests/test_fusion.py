@@ -245,7 +245,7 @@ def test_wamt_beats_the_paper_where_a_sensor_sees_the_back(motion_dir: Path):
     paper, wamt = results["paper"], results["wamt"]
     assert wamt["mpjpe_mm_multiview"] < 0.7 * paper["mpjpe_mm_multiview"]
     assert wamt["mpjpe_mm"] < paper["mpjpe_mm"]
-    assert paper["lr_swap_rate"] > 0.1 > 0.02 > wamt["lr_swap_rate"]
+    assert paper["lr_swap_rate"] > 0.1 > 0.002 >= wamt["lr_swap_rate"]
     assert wamt["completeness"] >= 0.99
     assert wamt["jitter_mm_s2"] < 0.6 * paper["jitter_mm_s2"]
     assert wamt["id_switches"] == 0
