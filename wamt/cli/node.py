@@ -115,7 +115,10 @@ class TreeNode:
         own = self.tree.cells_of(self.name)
         rate_hz = self.rate_hz or self.tree.rig.rate_hz
         cells = [_DeferredCell(c.name, rate_hz) for c in own]
-        node = Node(self.name, {c: Transform.identity() for c in children}, rate_hz)
+        # The rig's [merge] table and its sensors' noise models hold for every node, not only the root.
+        models = self.tree.rig.sensor_models()
+        node = Node(self.name, {c: Transform.identity() for c in children}, rate_hz,
+                    strategy=self.tree.rig.make_strategy(), sensors={c.name: models[c.name] for c in own})
         downlink = uplink = None
         try:
             if children:
