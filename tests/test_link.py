@@ -110,6 +110,23 @@ def test_frames_go_up_and_the_state_comes_down(context):
     asyncio.run(scenario())
 
 
+def test_skeleton_profiles_come_down_to_the_child_they_are_for(context):
+    async def scenario():
+        port = free_port()
+        async with Parent(context, port, children=("child", "other")) as parent:
+            child = Uplink(context, "child", ("127.0.0.1", port), None)
+            profiles: list[bytes] = []
+            task = asyncio.ensure_future(child.run(lambda _: None, profiles.append))
+            # The parent knows a child once it has heard from it.
+            await until(lambda: child.has_state)
+            parent.link.send_profiles("other", b"not yours")
+            parent.link.send_profiles("child", b"yours")
+            await until(lambda: profiles == [b"yours"])
+            await stop(child, task)
+
+    asyncio.run(scenario())
+
+
 async def raw_child(context, port: int, name: bytes = b"child") -> zmq.asyncio.Socket:
     sock = context.socket(zmq.DEALER)
     sock.routing_id = name

@@ -17,7 +17,7 @@ from wamt.calibration import Transform
 from wamt.errors import ConfigError, WamtError
 from wamt.rig import load_rig
 from wamt.simulation import build_simulation
-from wamt.tree import TreeState, load_tree
+from wamt.tree import TreeState, load_tree, profiles_from_bytes, profiles_to_bytes
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 # Median joint error of the person at the root. The simulated trackers' own faults (mirrored back
@@ -267,3 +267,19 @@ def test_node_refuses_the_root_and_unknown_names(tmp_path):
         cmd = [sys.executable, "-m", "wamt.cli", "node", "--config", str(config), "--name", name]
         result = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
         assert result.returncode == 2 and problem in result.stderr
+
+
+def test_skeleton_profiles_survive_the_wire_and_bad_ones_are_named():
+    lengths = np.full(23, 0.25)
+    lengths[4] = np.nan
+    back = profiles_from_bytes(profiles_to_bytes({7: lengths}), "test")
+    np.testing.assert_array_equal(back[7], lengths)
+    for bad, message in (
+        (b"not json", "malformed"),
+        (profiles_to_bytes({7: np.full(5, 0.25)}), "5 bone lengths"),
+        (profiles_to_bytes({7: np.full(23, -0.1)}), "outside"),
+        (profiles_to_bytes({7: np.full(23, 9.0)}), "outside"),
+        (b'{"version": 9, "profiles": {}}', "version 9"),
+    ):
+        with pytest.raises(WamtError, match=message):
+            profiles_from_bytes(bad, "from the parent")

@@ -6,7 +6,9 @@ child's frame to the node like any cell's. Each message is one ZeroMQ part: a ki
 
 - ``H`` + session (8 bytes): a child that has no state yet asks for it;
 - ``F`` + session + a frame in the wire format (:mod:`wamt.wire`);
-- ``S`` + the root's state (opaque bytes, see :class:`wamt.tree.TreeState`), parent to child.
+- ``S`` + the root's state (opaque bytes, see :class:`wamt.tree.TreeState`), parent to child;
+- ``P`` + skeleton profiles of the child's people (opaque bytes, see :func:`wamt.tree.profiles_to_bytes`),
+  parent to child.
 
 The session is random per process start, so a restarted child's sequence numbers start afresh while
 late and duplicate frames of one session are dropped. Queues are bounded and the newest frame wins:
@@ -43,6 +45,7 @@ log = logging.getLogger(__name__)
 HELLO = b"H"
 FRAME = b"F"
 STATE = b"S"
+PROFILES = b"P"
 SESSION_BYTES = 8
 RECONNECT_MS = 100
 RECONNECT_MAX_MS = 500
@@ -135,10 +138,12 @@ class Uplink:
             return
         self._offer(message)
 
-    async def run(self, on_state: Callable[[bytes], None]) -> None:
-        """Until cancelled: flush the pending frame, ask for state, hand each state received to ``on_state``."""
+    async def run(self, on_state: Callable[[bytes], None],
+                  on_profiles: Callable[[bytes], None] | None = None) -> None:
+        """Until cancelled: flush the pending frame, ask for state, hand each state received to ``on_state``
+        and each set of skeleton profiles to ``on_profiles``."""
         tasks = [
-            asyncio.ensure_future(self._receive(on_state)),
+            asyncio.ensure_future(self._receive({STATE: on_state, PROFILES: on_profiles})),
             asyncio.ensure_future(self._flush()),
             asyncio.ensure_future(_watch(self._sock, f"link {self.name} -> {endpoint(self.address)}")),
         ]
@@ -177,19 +182,25 @@ class Uplink:
                 self._pending = None
                 self.stats.sent += 1
 
-    async def _receive(self, on_state: Callable[[bytes], None]) -> None:
+    async def _receive(self, handlers: dict[bytes, Callable[[bytes], None] | None]) -> None:
         while True:
             message = await self._sock.recv()
             self.stats.received += 1
-            if message[:1] != STATE:
-                self.stats.count_refused("unknown message kind %r from the parent", message[:1])
+            kind = message[:1]
+            if kind not in handlers:
+                self.stats.count_refused("unknown message kind %r from the parent", kind)
+                continue
+            handler = handlers[kind]
+            if handler is None:
                 continue
             try:
-                on_state(message[1:])
+                handler(message[1:])
             except WamtError as err:
-                self.stats.count_refused("state from the parent: %s", err)
+                what = "state" if kind == STATE else "skeleton profiles"
+                self.stats.count_refused("%s from the parent: %s", what, err)
                 continue
-            self.has_state = True
+            if kind == STATE:
+                self.has_state = True
 
 
 @dataclass
@@ -240,6 +251,16 @@ class Downlink:
             self._sock.close(linger=0)
         if self._auth is not None:
             self._auth.stop()
+
+    def send_profiles(self, child: str, profiles: bytes) -> None:
+        """Hand skeleton profiles to one child, if it is connected; a full queue drops them (they come
+        again with the next round)."""
+        routing_id = child.encode("utf-8")
+        if self._sock is None or routing_id not in self._known:
+            return
+        done = self._sock.send_multipart([routing_id, PROFILES + profiles], zmq.DONTWAIT)
+        if done.exception() is None:
+            self.stats.sent += 1
 
     def set_state(self, state: bytes) -> None:
         """Remember the root's state and pass it to every child known so far (and later to new ones)."""

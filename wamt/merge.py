@@ -10,11 +10,11 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Views", "Merged", "Strategy", "STRATEGIES", "merge_paper", "strategy"]
+__all__ = ["Views", "Merged", "Strategy", "ProfilingStrategy", "STRATEGIES", "merge_paper", "strategy"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -82,6 +82,21 @@ class Merged:
 
 
 Strategy = Callable[[Views], Merged]
+
+
+@runtime_checkable
+class ProfilingStrategy(Protocol):
+    """A strategy that learns each person's skeleton and can be given skeletons learned elsewhere."""
+
+    def __call__(self, views: Views) -> Merged: ...
+
+    def skeleton_profiles(self) -> dict[int, np.ndarray]:
+        """Learned bone lengths (bones,) metres by person id (NaN for a bone never seen clearly)."""
+        ...
+
+    def adopt_profiles(self, profiles: Mapping[int, np.ndarray]) -> int:
+        """Take these bone lengths for the people with these ids; how many of them are tracked."""
+        ...
 
 
 # Just below one: arccos then stays above 1.5e-8, where sin(t theta) / sin(theta) is t to rounding, so the

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -19,7 +20,7 @@ from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker
 from .joints import N_JOINTS
-from .merge import Strategy, Views
+from .merge import ProfilingStrategy, Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
 
@@ -69,6 +70,9 @@ class Node:
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
     _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
+    # Who was who in the last merge: person ids (P,), the views' cells, their user ids (P, V).
+    _pairs: tuple[np.ndarray, tuple[str, ...], np.ndarray] = field(
+        default_factory=lambda: (np.zeros(0, np.int64), (), np.zeros((0, 0), np.int64)))
 
     @property
     def period_s(self) -> float:
@@ -99,6 +103,29 @@ class Node:
         if self._started is None:
             return None
         return max(self._last_merge, self._started) + DEADLINE_PERIODS * self.period_s
+
+    def profiles_for(self, cells: Collection[str]) -> dict[str, dict[int, np.ndarray]]:
+        """The skeleton profiles the strategy has learned, for each of ``cells`` (nodes below) keyed by
+        that cell's own id of the person, as of the last merge: what to hand down the tree."""
+        if not isinstance(self.strategy, ProfilingStrategy):
+            return {}
+        learned = self.strategy.skeleton_profiles()
+        people, view_cells, local_ids = self._pairs
+        handed: dict[str, dict[int, np.ndarray]] = {}
+        for v, cell in enumerate(view_cells):
+            if cell not in cells:
+                continue
+            for p in np.flatnonzero(local_ids[:, v] >= 0):
+                if int(people[p]) in learned:
+                    handed.setdefault(cell, {})[int(local_ids[p, v])] = learned[int(people[p])]
+        return handed
+
+    def adopt_profiles(self, profiles: Mapping[int, np.ndarray]) -> int:
+        """Hold this node's people (by its own ids) to skeleton profiles learned above it; how many of
+        them the strategy tracks (none if it keeps no profiles)."""
+        if not isinstance(self.strategy, ProfilingStrategy):
+            return 0
+        return self.strategy.adopt_profiles(profiles)
 
     def alive_cells(self, now: float) -> list[str]:
         """Cells whose latest frame is still valid (at most two periods old)."""
@@ -141,6 +168,7 @@ class Node:
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
         views = self._gather(sightings, ids, people, now)
+        self._pairs = (people, views.view_cells, views.local_ids)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
         if not placed.any():

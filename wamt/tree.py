@@ -38,11 +38,13 @@ import numpy as np
 
 from .calibration import Transform
 from .errors import ConfigError, WamtError
+from .joints import PARENTS
 from .rig import CellConfig, Rig, builtin_rig_names, load_rig
 from .validate import Key, check_unique, integer, read_toml, required, string, table, tables
 
 __all__ = [
     "NodeConfig", "Tree", "TreeState", "load_tree", "resolve_tree", "default_state_file", "MAX_STATE_BYTES",
+    "profiles_to_bytes", "profiles_from_bytes",
 ]
 
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
@@ -51,6 +53,9 @@ _NODE_KEYS = ("name", "parent", "listen", "connect", "keys", "state_file")
 STATE_VERSION = 1
 #: What a node accepts from its parent: calibration of a few hundred cells fits easily.
 MAX_STATE_BYTES = 1 << 20
+_BONES = int((PARENTS >= 0).sum())
+# No bone of a person is longer (metres).
+_MAX_BONE_M = 1.5
 
 
 @dataclass(frozen=True)
@@ -275,3 +280,34 @@ def _finite(value: Any) -> float:
     if isinstance(value, bool) or not np.isfinite(number):
         raise ValueError(f"expected a finite number, got {value!r}")
     return number
+
+
+def profiles_to_bytes(profiles: dict[int, np.ndarray]) -> bytes:
+    """Skeleton profiles for a child: its person id -> bone lengths (bones,) metres, NaN for a free bone."""
+    doc = {
+        "version": STATE_VERSION,
+        "profiles": {str(pid): [None if not np.isfinite(v) else float(v) for v in lengths]
+                     for pid, lengths in profiles.items()},
+    }
+    return json.dumps(doc, sort_keys=True).encode("utf-8")
+
+
+def profiles_from_bytes(data: bytes, source: str) -> dict[int, np.ndarray]:
+    """Parse and check profiles made by :func:`profiles_to_bytes`; raises WamtError naming the problem."""
+    if len(data) > MAX_STATE_BYTES:
+        raise WamtError(f"{source}: skeleton profiles of {len(data)} bytes exceed {MAX_STATE_BYTES}")
+    try:
+        doc = json.loads(data.decode("utf-8"))
+        if doc["version"] != STATE_VERSION:
+            raise WamtError(f"{source}: skeleton profiles version {doc['version']}, expected {STATE_VERSION}")
+        profiles = {}
+        for pid, lengths in doc["profiles"].items():
+            if len(lengths) != _BONES:
+                raise ValueError(f"person {pid} has {len(lengths)} bone lengths, expected {_BONES}")
+            values = np.array([np.nan if v is None else _finite(v) for v in lengths])
+            if np.any(values[np.isfinite(values)] <= 0.0) or np.any(values[np.isfinite(values)] > _MAX_BONE_M):
+                raise ValueError(f"person {pid} has a bone length outside (0, {_MAX_BONE_M}] m")
+            profiles[int(pid)] = values
+    except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as err:
+        raise WamtError(f"{source}: malformed skeleton profiles ({type(err).__name__}: {err})") from err
+    return profiles

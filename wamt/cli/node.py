@@ -23,7 +23,7 @@ from ..node import Node
 from ..pose import Frame
 from ..runner import Runner, Sink, Status
 from ..simulation import SimulatedCell, build_simulation
-from ..tree import Tree, TreeState, default_state_file, resolve_tree
+from ..tree import Tree, TreeState, default_state_file, profiles_from_bytes, profiles_to_bytes, resolve_tree
 
 __all__ = ["TreeNode", "run_until_stopped"]
 
@@ -92,6 +92,10 @@ class _DeferredCell:
         return None if self.current is None else self.current.read(now)
 
 
+#: How often a node hands the skeleton profiles it learned down to its children, seconds.
+HAND_DOWN_PERIOD_S = 1.0
+
+
 @dataclass
 class TreeNode:
     """One node of ``tree``: local cells, children through a Downlink, the parent through an Uplink.
@@ -140,7 +144,11 @@ class TreeNode:
                             push_cells=[downlink] if downlink else [])
             log.info("node %s: %d cells, children %s, parent %s", self.name, len(cells),
                      ", ".join(children) or "none", config.parent or "none (root)")
-            await _together(runner.run(duration_s), uplink.run(apply.take) if uplink else None)
+            helpers = [
+                *([uplink.run(apply.take, _Adopter(self.name, node).take)] if uplink else []),
+                *([_hand_down(node, downlink, children)] if downlink else []),
+            ]
+            await _together(runner.run(duration_s), helpers)
         finally:
             for link in (uplink, downlink):
                 if link is not None:
@@ -160,17 +168,39 @@ def _listen(address: tuple[str, int] | None) -> tuple[str, int]:
     return address
 
 
-async def _together(main: Awaitable[None], helper: Awaitable[None] | None) -> None:
-    """Run ``main`` to its end with ``helper`` beside it, then stop the helper."""
-    if helper is None:
-        await main
-        return
-    side = asyncio.ensure_future(helper)
+async def _together(main: Awaitable[None], helpers: list[Awaitable[None]]) -> None:
+    """Run ``main`` to its end with ``helpers`` beside it, then stop the helpers."""
+    sides = [asyncio.ensure_future(h) for h in helpers]
     try:
         await main
     finally:
-        side.cancel()
-        await asyncio.gather(side, return_exceptions=True)
+        for side in sides:
+            side.cancel()
+        await asyncio.gather(*sides, return_exceptions=True)
+
+
+async def _hand_down(node: Node, downlink: Downlink, children: tuple[str, ...]) -> None:
+    """Once a second, give each child the skeleton profiles learned here of the people it sees."""
+    while True:
+        await asyncio.sleep(HAND_DOWN_PERIOD_S)
+        for child, profiles in node.profiles_for(children).items():
+            downlink.send_profiles(child, profiles_to_bytes(profiles))
+
+
+@dataclass
+class _Adopter:
+    """Takes skeleton profiles from the parent and says so when the people they hold change."""
+
+    name: str
+    node: Node
+    _held: frozenset[int] = frozenset()
+
+    def take(self, data: bytes) -> None:
+        profiles = profiles_from_bytes(data, f"node {self.name}: skeleton profiles from the parent")
+        tracked = self.node.adopt_profiles(profiles)
+        if frozenset(profiles) != self._held:
+            self._held = frozenset(profiles)
+            log.info("node %s: holds %d people to the skeleton profiles from its parent", self.name, tracked)
 
 
 @dataclass
