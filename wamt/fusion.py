@@ -42,10 +42,11 @@ _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
 _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+# The limbs as labelled, then with left and right exchanged.
 _LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
-# Where each limb's mirror sits within _LIMBS.
-_LIMB_MIRROR = np.searchsorted(_LIMBS, MIRROR[_LIMBS])
-_LIMBS_TWICE = np.concatenate((_LIMBS, _LIMBS))
+# Each side's hip and shoulder and each foot, then what they are measured from: the other side's hip and
+# shoulder, the ankles.
+_SIDES = np.concatenate((_LEFT, _FEET, _RIGHT, _ANKLES))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -102,10 +103,12 @@ _PERSON_DEFAULTS = {
 }
 # Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
 _VIEW_DEFAULTS = {
-    "score": 0.0, "mirrored": False, "known": False, "last_s": -math.inf, "merges": 0,
-    # The limbs as the cell labelled them last time, world metres: to see the labels jump.
-    "limbs": np.full((_LIMBS.size, 3), math.nan),
+    "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
+    # The limbs as the cell labelled them last time, (axes, limbs) world metres: to see the labels jump.
+    "limbs": np.full((3, _LIMBS.size), math.nan),
 }
+# What a merge reads of each person's state.
+_TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covariance")
 # How much of a view's mirror score carries over to the next merge (while its labels are steady, and
 # otherwise), and the score a label jump sets.
 _SCORE_MEMORY = 0.3
@@ -147,29 +150,39 @@ class WamtFusion:
         now = float(np.max(views.view_times)) if views.view_times.size else views.time
         self._forget(now)
         rows = self._people.rows(views.person_ids)
-        person = {name: column[rows] for name, column in self._people.columns.items()}
-        known = np.isfinite(person["last_s"])
-        dt_s = np.where(known, now - person["last_s"], 0.0)
+        person = {name: self._people.columns[name][rows] for name in _TRACKED}
+        dt_s = np.where(np.isfinite(person["last_s"]), now - person["last_s"], 0.0)
         tracks = Tracks(person["position"], person["velocity"], person["unseen_s"], person["covariance"])
         velocity = person["velocity_m_s"]
-        predicted = tracks.predict(dt_s)
-        positions, rotations = views.positions, views.rotations
-        pconf, rconf = views.position_confidence, views.rotation_confidence
+        # Positions are component-major from here on, (3, people, views, joints) and (3, people, joints):
+        # sums over the axes are sums of planes, and (people, views, joints) masks broadcast along the first
+        # axis. pos is the merge's own copy, changed in place.
+        predicted = _by_axis(tracks.predict(dt_s))
+        pos = _by_axis(views.positions)
+        rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
         if s.unmirror:
-            mirrored = self._mirrored(views, velocity, predicted, now)
-            positions, rotations, pconf, rconf = _unmirror(mirrored, positions, rotations, pconf, rconf)
+            mirrored = self._mirrored(views, pos, velocity, predicted, now)
+            rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)
         if self._refiner is not None:
-            self._refiner.learn(positions, pconf >= 1.0, views.view_cells)
-            positions = self._refiner.correct(positions, views.view_cells)
+            as_given = pos.transpose(1, 2, 3, 0)
+            self._refiner.learn(as_given, pconf >= 1.0, views.view_cells)
+            self._refiner.correct(as_given, views.view_cells, out=as_given)
         if s.time_align:
-            positions = _align(positions, views.view_times, now, velocity)
-        variance = _variance(views, positions, pconf, s.quality_weights)
-        keep = pconf > 0
+            _align(pos, views.view_times, now, velocity)
+        seen = pconf > 0
+        variance = _variance(views, pos, pconf, seen, s.quality_weights)
+        # Unseen joints as zeros: they weigh nothing in the sums below, but NaN times nothing is NaN.
+        pos = np.where(seen, pos, 0.0)
+        inverse = 1.0 / variance
+        keep = seen
         if s.reject_outliers:
-            keep &= _consistent(positions, variance, predicted, keep, s.outlier_sigmas)
-        fused, fused_var, fused_conf, count = _weighted_mean(positions, variance, pconf, keep, views.weights)
-        fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, variance)
-        tracks, bridged = self._filter.update(tracks, fused, fused_var, dt_s, s.bridge_s)
+            keep = _consistent(pos, variance, inverse, predicted, seen, s.outlier_sigmas)
+            inverse = np.where(keep, inverse, 0.0)
+        fused, fused_var = _weighted_mean(pos, inverse)
+        fused_conf = np.where(keep, pconf, 0.0).max(axis=1, initial=0.0)
+        count = np.where(keep, views.weights, 0.0).sum(axis=1)
+        fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, inverse)
+        tracks, bridged = self._filter.update(tracks, _by_point(fused), fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, tracks), now)
         if s.skeleton_profile:
@@ -193,34 +206,41 @@ class WamtFusion:
         self._people.keep(alive)
         self._views.keep(self._views.columns["last_s"] >= horizon)
 
-    def _mirrored(self, views: Views, velocity: np.ndarray, predicted: np.ndarray, now: float) -> np.ndarray:
-        """(people, views) bool: which views report a person with left and right swapped."""
-        evidence = _mirror_evidence(views.positions, velocity, predicted)
+    def _mirrored(
+        self, views: Views, pos: np.ndarray, velocity: np.ndarray, predicted: np.ndarray, now: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The (person, view) index pairs of the views that report a person with left and right swapped.
+
+        pos: (3, people, views, joints) the views' positions; predicted: (3, people, joints) the fused pose
+        expected now, NaN where unknown; velocity: (people, 3) m/s."""
         person, view = np.nonzero(views.local_ids >= 0)
         codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in views.view_cells],
                          dtype=np.int64)
         rows = self._views.rows(pair_keys(codes[view], views.local_ids[person, view]))
         c = self._views.columns
-        seen = evidence[person, view]
-        limbs = views.positions[person, view][:, _LIMBS]
-        was = c["mirrored"][rows]
+        n_people, n_views, n_joints = pos.shape[1:]
+        # Joints of the seen (person, view) pairs as (3, joints, pairs): the pairs last, for long inner loops.
+        # The limbs are (3, as labelled or exchanged, limbs, pairs), and measured from the predicted pose's.
+        flat, at = pos.reshape(3, -1), (person * n_views + view) * n_joints
+        limbs = np.take(flat, _LIMBS_BOTH_WAYS[:, None] + at, axis=1).reshape(3, 2, _LIMBS.size, at.size)
+        expected = np.take(predicted.reshape(3, -1), _LIMBS[:, None] + person * n_joints, axis=1)
+        sides = np.take(flat, _SIDES[:, None] + at, axis=1)
+        seen = _mirror_evidence(sides, velocity[person], _norm(limbs - expected[:, None]))
+        was, merges = c["mirrored"][rows], c["merges"][rows]
         # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
-        jumped, steady = _label_continuity(limbs, c["limbs"][rows])
+        jumped, steady = _label_continuity(_norm(limbs - c["limbs"][rows].transpose(1, 2, 0)[:, None]))
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
-        memory = np.where(steady & (c["merges"][rows] >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
-        score = np.where(c["known"][rows], memory * c["score"][rows] + (1 - memory) * seen, seen)
+        memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
+        score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
         # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
-        now_mirrored = np.where(was, score < 0.2, score < -0.2)
-        now_mirrored = np.where(jumped, ~was, now_mirrored)
-        score = np.where(jumped, np.where(now_mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
-        c["score"][rows], c["mirrored"][rows], c["known"][rows], c["last_s"][rows] = score, now_mirrored, True, now
-        c["limbs"][rows] = limbs
-        c["merges"][rows] += 1
-        mirrored = np.zeros(views.local_ids.shape, dtype=bool)
-        mirrored[person, view] = now_mirrored
-        return mirrored
+        mirrored = np.where(jumped, ~was, score < np.where(was, 0.2, -0.2))
+        if jumped.any():
+            score = np.where(jumped, np.where(mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
+        c["score"][rows], c["mirrored"][rows], c["last_s"][rows] = score, mirrored, now
+        c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
+        return person[mirrored], view[mirrored]
 
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
         columns = self._people.columns
@@ -248,15 +268,13 @@ class WamtFusion:
                 del self._samples[int(self._people.keys[row])]
 
 
-def _label_continuity(limbs: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) whether views' limbs (n, limbs, 3) match their previous labelling (n, limbs, 3) far better
-    with left and right exchanged (jumped), or far better as labelled (steady); neither when unclear."""
-    as_is = _norm(limbs - previous)
-    swapped = _norm(limbs[:, _LIMB_MIRROR] - previous)
-    both = np.isfinite(as_is) & np.isfinite(swapped)
-    count = both.sum(axis=-1)
-    as_is = np.where(both, as_is, 0.0).sum(axis=-1) / np.maximum(count, 1)
-    swapped = np.where(both, swapped, 0.0).sum(axis=-1) / np.maximum(count, 1)
+def _label_continuity(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) whether views' limbs match their previous labelling far better with left and right exchanged
+    (jumped), or far better as labelled (steady); neither when unclear. distance: (2, limbs, n) metres
+    from the previous labelling, as labelled and exchanged."""
+    both = np.isfinite(distance).all(axis=0)
+    count = both.sum(axis=0)
+    as_is, swapped = np.where(both, distance, 0.0).sum(axis=1) / np.maximum(count, 1)
     enough = count >= _JUMP_MIN_JOINTS
     jumped = enough & (as_is - swapped >= _JUMP_MIN_M) & (swapped <= _JUMP_RATIO * as_is)
     # Steady also needs the limbs close to last time: far from the sensor, noise hides a jump.
@@ -282,34 +300,56 @@ def _median_lengths(samples: np.ndarray) -> np.ndarray:
     return lengths
 
 
-def _mirror_evidence(pos: np.ndarray, velocity: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """(people, views) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
+def _mirror_evidence(sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """(n,) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
 
-    pos: the views' (people, views, joints, 3); velocity: (people, 3) m/s; previous: (people, joints, 3)
-    the predicted fused pose, NaN where unknown."""
-    across = _nanmean(pos[:, :, _LEFT] - pos[:, :, _RIGHT], axis=2)
-    facing = np.stack((-across[..., 2], across[..., 0]), axis=-1)
-    toes = _nanmean(pos[:, :, _FEET] - pos[:, :, _ANKLES], axis=2)[..., [0, 2]]
-    cues = [_cosine(facing, toes)]
-    ground = velocity[:, [0, 2]]
-    walking = np.linalg.norm(ground, axis=-1, keepdims=True) > 0.4
-    cues.append(np.where(walking, _cosine(facing, np.broadcast_to(ground[:, None], facing.shape)), np.nan))
-    previous = previous[:, None]
-    # The limbs' distances from the previous pose as labelled and with left and right swapped, at once.
-    distance = _norm(pos[:, :, _LIMBS_BOTH_WAYS] - previous[:, :, _LIMBS_TWICE])
-    as_is, swapped = _nanmean(distance.reshape(*distance.shape[:2], 2, _LIMBS.size), axis=-1).transpose(2, 0, 1)
-    cues.append(2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6))
-    stacked = np.clip(np.stack(cues), -1.0, 1.0)
+    sides: (3, 8, n) world metres, each side's hip and shoulder and each foot, then the other side's hip
+    and shoulder and the ankles; velocity: (n, 3) the person's, m/s; distance: (2, limbs, n) metres of
+    the limbs from the predicted fused pose as labelled and with left and right swapped, NaN where unknown."""
+    # Left less right hip and shoulder, and foot less ankle on each side: (3, across or toes, 2, n).
+    offsets = (sides[:, :4] - sides[:, 4:]).reshape(3, 2, 2, sides.shape[-1])
+    across, toes = _mean_of_pair(offsets[:, :, 0], offsets[:, :, 1]).transpose(1, 0, 2)
+    facing = np.stack((-across[2], across[0]))
+    # The facing against where the toes point and where the person walks, (x and z, 2, n), at once.
+    towards = np.stack((toes[::2], velocity[:, ::2].T), axis=1)
+    lengths = _norm(towards)
+    norms = _norm(facing) * lengths
+    cues = np.empty((3, facing.shape[1]))
+    np.divide(_component_sum(facing[:, None] * towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
+    cues[1] = np.where(lengths[1] > 0.4, cues[1], np.nan)
+    as_is, swapped = _nanmean(distance, axis=1)
+    cues[2] = 2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6)
+    np.clip(cues, -1.0, 1.0, out=cues)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
     # faces. The previous pose counts least, since it carries any earlier mistake forward.
-    weights = np.where(np.isfinite(stacked), _CUE_WEIGHTS[:, None, None], 0.0)
+    known = np.isfinite(cues)
+    weights = np.where(known, _CUE_WEIGHTS[:, None], 0.0)
     total = weights.sum(axis=0)
-    return np.where(total > 0, np.nansum(stacked * weights, axis=0) / np.maximum(total, 1e-9), 0.0)
+    weighed = (np.where(known, cues, 0.0) * weights).sum(axis=0)
+    return np.where(total > 0, weighed / np.maximum(total, 1e-9), 0.0)
+
+
+def _by_axis(a: np.ndarray) -> np.ndarray:
+    """(..., k) -> a component-major copy (k, ...)."""
+    return np.ascontiguousarray(a.transpose(a.ndim - 1, *range(a.ndim - 1)))
+
+
+def _by_point(a: np.ndarray) -> np.ndarray:
+    """(k, ...) component-major -> a copy (..., k)."""
+    return np.ascontiguousarray(a.transpose(*range(1, a.ndim), 0))
+
+
+def _component_sum(terms: np.ndarray) -> np.ndarray:
+    """Sum of 2 to 4 component planes (k, ...), even and odd components apart first: the order np.einsum
+    sums a contiguous (..., k) axis in, so that the component-major sums agree with those to the bit."""
+    even = terms[0] + terms[2] if len(terms) > 2 else terms[0]
+    odd = terms[1] + terms[3] if len(terms) > 3 else terms[1]
+    return even + odd
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
-    """Length of the vectors (..., 3); np.linalg.norm costs more in checks than in sums at these sizes."""
-    return np.sqrt(np.einsum("...k,...k->...", v, v))
+    """Length of component-major vectors (k, ...)."""
+    return np.sqrt(_component_sum(v * v))
 
 
 def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
@@ -320,93 +360,110 @@ def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    norms = _norm(a) * _norm(b)
-    return np.einsum("...k,...k->...", a, b) / np.where(norms > 1e-9, norms, np.nan)
+def _mean_of_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Mean of component-major vectors a and b (3, ...) where both are known, else the known one, else NaN
+    (a vector is NaN in all its components or none)."""
+    a_known, b_known = np.isfinite(a[0]), np.isfinite(b[0])
+    return np.where(a_known & b_known, (a + b) * 0.5, np.where(a_known, a, b))
 
 
 def _unmirror(
-    mirrored: np.ndarray, pos: np.ndarray, rot: np.ndarray, pconf: np.ndarray, rconf: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    if not mirrored.any():
-        return pos, rot, pconf, rconf
-    m = mirrored[..., None]
-    unturned = quaternion.multiply(quaternion.conjugate(_HALF_TURN), rot[:, :, MIRROR])
-    return (
-        np.where(m[..., None], pos[:, :, MIRROR], pos),
-        np.where(m[..., None], unturned, rot),
-        np.where(m, pconf[:, :, MIRROR], pconf),
-        np.where(m, rconf[:, :, MIRROR], rconf),
-    )
+    mirrored: tuple[np.ndarray, np.ndarray], pos: np.ndarray, rot: np.ndarray, pconf: np.ndarray,
+    rconf: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exchange left and right in the (person, view) pairs ``mirrored``: in pos (3, people, views, joints)
+    itself, and in copies of the rotations (turned half round) and confidences, which are returned."""
+    person, view = mirrored
+    if person.size == 0:
+        return rot, pconf, rconf
+    pos[:, person, view] = pos[:, person, view][:, :, MIRROR]
+    rot, pconf, rconf = rot.copy(), pconf.copy(), rconf.copy()
+    rot[person, view] = quaternion.multiply(quaternion.conjugate(_HALF_TURN), rot[person, view][:, MIRROR])
+    pconf[person, view] = pconf[person, view][:, MIRROR]
+    rconf[person, view] = rconf[person, view][:, MIRROR]
+    return rot, pconf, rconf
 
 
-def _align(pos: np.ndarray, times: np.ndarray, now: float, velocity: np.ndarray) -> np.ndarray:
-    """Move each view forward to ``now`` along the person's fused velocity (people, 3) (at most 0.2 s)."""
+def _align(pos: np.ndarray, times: np.ndarray, now: float, velocity: np.ndarray) -> None:
+    """Move each view (3, people, views, joints) forward to ``now`` along the person's fused velocity
+    (people, 3) (at most 0.2 s), in place."""
     age = np.clip(now - times, 0.0, 0.2)
-    return pos + velocity[:, None, None, :] * age[None, :, None, None]
+    pos += velocity.T[:, :, None, None] * age[:, None]
 
 
-def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, quality: bool) -> np.ndarray:
-    """(people, views, joints) expected variance per axis of each view's joint, metres squared."""
+def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray, quality: bool) -> np.ndarray:
+    """(people, views, joints) expected variance per axis of each view's joint (3, people, views, joints),
+    metres squared; infinite where unseen."""
     if not quality:
-        return np.where(conf > 0, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
-    offset = pos - views.sensor_positions[None, :, None, :]
+        return np.where(seen, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
+    offset = pos - views.sensor_positions.T[:, None, :, None]
     depth = _norm(offset)
-    cos_axis = np.einsum("pvjk,vk->pvj", offset, views.sensor_axes) / np.maximum(depth, 1e-6)
-    sigma = views.noise_m[None, :, None] + views.noise_per_m2[None, :, None] * depth**2
+    off_axis = _component_sum(offset * views.sensor_axes.T[:, None, :, None]) / np.maximum(depth, 1e-6)
+    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * depth**2
     # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
-    sigma = sigma * (1.0 + 2.0 * (1.0 - np.clip(cos_axis, 0.0, 1.0)))
+    np.clip(off_axis, 0.0, 1.0, out=off_axis)
+    sigma *= 1.0 + 2.0 * (1.0 - off_axis)
     sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
-    sigma = np.where(conf < 1.0, sigma * _INFERRED_NOISE_FACTOR, sigma)
-    variance = sigma**2 + _TRACKER_OFFSET_M**2
-    variance = variance / np.maximum(views.weights, 1e-9)
-    return np.where(conf > 0, variance, np.inf)
+    np.multiply(sigma, _INFERRED_NOISE_FACTOR, out=sigma, where=conf < 1.0)
+    variance = np.square(sigma, out=sigma)
+    variance += _TRACKER_OFFSET_M**2
+    variance /= np.maximum(views.weights, 1e-9)
+    return np.where(seen, variance, np.inf)
 
 
 def _consistent(
-    pos: np.ndarray, var: np.ndarray, predicted: np.ndarray, keep: np.ndarray, sigmas: float
+    pos: np.ndarray, var: np.ndarray, inverse: np.ndarray, predicted: np.ndarray, seen: np.ndarray,
+    sigmas: float
 ) -> np.ndarray:
-    """(people, views, joints) bool: views close enough to the prediction (all, where no view is)."""
-    reference = np.where(np.isfinite(predicted)[:, None], predicted[:, None], np.nan)
-    fallback, _, _, _ = _weighted_mean(pos, var, keep.astype(float), keep, np.ones(keep.shape))
-    reference = np.where(np.isfinite(reference), reference, fallback[:, None])
-    distance = _norm(pos - reference)
+    """(people, views, joints) bool: seen views close enough to the prediction (all, where no view is).
+
+    pos: (3, people, views, joints), zero where unseen; var and its inverse, (people, views, joints);
+    predicted: (3, people, joints), NaN where unknown."""
+    reference = predicted
+    unknown = ~np.isfinite(predicted)
+    if unknown.any():
+        # Without a prediction, the views' mean is the best guess of where they should agree.
+        reference = np.where(unknown, _weighted_mean(pos, inverse)[0], predicted)
+    distance = _norm(pos - reference[:, :, None])
     gate = sigmas * np.sqrt(3.0 * (var + 0.05**2))
-    close = keep & (distance <= gate)
+    close = seen & (distance <= gate)
     nobody = ~close.any(axis=1, keepdims=True)
-    return close | (nobody & keep)
+    return close | (nobody & seen)
 
 
-def _weighted_mean(
-    pos: np.ndarray, var: np.ndarray, conf: np.ndarray, keep: np.ndarray, weights: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Inverse-variance mean over views: positions (P, J, 3), variance (P, J), confidence, sensor count."""
-    w = np.where(keep, 1.0 / var, 0.0)
-    total = w.sum(axis=1)
-    safe = np.where(total > 0, total, 1.0)
-    mean = np.einsum("pvj,pvjk->pjk", w, np.nan_to_num(pos)) / safe[..., None]
-    mean = np.where((total > 0)[..., None], mean, np.nan)
-    confidence = np.where(keep, conf, 0.0).max(axis=1, initial=0.0)
-    count = np.where(keep, weights, 0.0).sum(axis=1)
-    return mean, np.where(total > 0, 1.0 / safe, np.inf), confidence, count
+def _weighted_mean(pos: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over views of pos (3, people, views, joints), zero where unweighed, by inverse-variance weights
+    (people, views, joints): (3, people, joints) metres, NaN where nothing weighs, and its variance
+    (people, joints), infinite there."""
+    total = weights.sum(axis=1)
+    weighed = total > 0
+    mean = np.full((3, *total.shape), np.nan)
+    np.divide(np.einsum("pvj,kpvj->kpj", weights, pos), total, out=mean, where=weighed)
+    return mean, np.divide(1.0, total, out=np.full(total.shape, np.inf), where=weighed)
 
 
 def _mean_rotations(
-    rot: np.ndarray, conf: np.ndarray, keep: np.ndarray, var: np.ndarray
+    rot: np.ndarray, conf: np.ndarray, keep: np.ndarray, weights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence."""
-    usable = keep & (conf > 0) & np.isfinite(rot).all(axis=-1)
-    if rot.shape[1] == 0:
-        return np.full((rot.shape[0], N_JOINTS, 4), np.nan), np.zeros((rot.shape[0], N_JOINTS))
-    w = np.where(usable, 1.0 / var, 0.0)
-    q = np.where(usable[..., None], rot, 0.0)
-    anchor = np.take_along_axis(q, np.argmax(w, axis=1)[:, None, :, None], axis=1)[:, 0]
+    """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence.
+
+    rot: (people, views, joints, 4); conf, keep and the positions' weights: (people, views, joints)."""
+    n_people, n_views, n_joints = keep.shape
+    if n_views == 0:
+        return np.full((n_people, n_joints, 4), np.nan), np.zeros((n_people, n_joints))
+    q = _by_axis(rot)
+    usable = keep & (conf > 0) & np.isfinite(q).all(axis=0)
+    w = np.where(usable, weights, 0.0)
+    q = np.where(usable, q, 0.0)
+    most = (np.arange(n_people)[:, None] * n_views + np.argmax(w, axis=1)) * n_joints + np.arange(n_joints)
+    anchor = np.take(q.reshape(4, -1), most, axis=1)
     # q and -q are the same rotation: weigh each view's value on the anchor's side.
-    w = np.where(np.einsum("pvjk,pjk->pvj", q, anchor) < 0, -w, w)
-    total = np.einsum("pvj,pvjk->pjk", w, q)
-    norm = np.sqrt(np.einsum("pjk,pjk->pj", total, total))[..., None]
-    mean = np.where(norm > 1e-9, total / np.where(norm > 1e-9, norm, 1.0), np.nan)
-    return mean, np.where(usable, conf, 0.0).max(axis=1)
+    np.negative(w, out=w, where=_component_sum(q * anchor[:, :, None]) < 0)
+    total = np.einsum("pvj,kpvj->kpj", w, q)
+    norm = np.sqrt(_component_sum(total * total))
+    mean = np.full((4, n_people, n_joints), np.nan)
+    np.divide(total, norm, out=mean, where=norm > 1e-9)
+    return _by_point(mean), np.where(usable, conf, 0.0).max(axis=1)
 
 
 # Bone ends as a (bones, joints) matrix: a bone's shift moves its parent by +1 and its child by -1 of it.
@@ -426,7 +483,7 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 
     counts = np.maximum(valid.astype(float) @ np.abs(_INCIDENCE), 1.0)[..., None]
     for _ in range(iterations):
         bone = -(_INCIDENCE @ out)
-        length = _norm(bone)
+        length = np.sqrt(np.einsum("pbk,pbk->pb", bone, bone))
         stretch = np.where(valid & (length > 1e-6), 0.5 * (length - lengths) / np.maximum(length, 1e-6), 0.0)
         out = out + (_INCIDENCE.T @ (bone * stretch[..., None])) / counts
     return np.where(known, out, np.nan)

@@ -2,6 +2,9 @@
 everyone a little off, the same way, all the time; the reference cell (the master) sees them where
 the world says they are. Over many joints of many frames, the rigid motion that brings a cell's
 views onto the reference's views of the same joints is its calibration error, and is undone.
+
+Every cell the refiner has met has a slot in a few arrays, so that a merge learns from all its views and
+corrects them in a few array operations.
 """
 
 from __future__ import annotations
@@ -20,17 +23,35 @@ _MIN_SAMPLES = 600.0
 _MAX_SHIFT_M = 0.3
 _MAX_TURN_RAD = np.radians(8.0)
 _SOLVE_EVERY = 10
+# Correspondences one merge needs from a cell to count.
+_MIN_JOINTS = 6
 
 
 @dataclass
-class _Sums:
-    """Exponentially forgotten sums over correspondences p (cell) -> q (reference), world metres."""
+class _Slots:
+    """Per cell (by slot): exponentially forgotten sums over correspondences p (cell) -> q (reference),
+    world metres: weight (cells,), p and q (cells, 3), pq (cells, 3, 3); merges since the last solve; and
+    the correction in force: rotation (cells, 3, 3), shift (cells, 3), corrected (cells,)."""
 
-    weight: float = 0.0
-    p: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    q: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    pq: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    since_solved: int = 0
+    weight: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    p: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    pq: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    since_solved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    rotation: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    shift: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    corrected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def grow(self, n: int) -> None:
+        """Add n slots: nothing learned, no correction."""
+        self.weight = np.concatenate((self.weight, np.zeros(n)))
+        self.p = np.concatenate((self.p, np.zeros((n, 3))))
+        self.q = np.concatenate((self.q, np.zeros((n, 3))))
+        self.pq = np.concatenate((self.pq, np.zeros((n, 3, 3))))
+        self.since_solved = np.concatenate((self.since_solved, np.zeros(n, dtype=np.int64)))
+        self.rotation = np.concatenate((self.rotation, np.tile(np.eye(3), (n, 1, 1))))
+        self.shift = np.concatenate((self.shift, np.zeros((n, 3))))
+        self.corrected = np.concatenate((self.corrected, np.zeros(n, dtype=bool)))
 
 
 @dataclass
@@ -38,59 +59,87 @@ class CalibrationRefiner:
     """Learns a rigid correction (rotation (3, 3), translation (3,)) per cell against ``reference``."""
 
     reference: frozenset[str]
-    _sums: dict[str, _Sums] = field(default_factory=dict)
-    _corrections: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    _slot_of: dict[str, int] = field(default_factory=dict)
+    _slots: _Slots = field(default_factory=_Slots)
+    _cells: tuple[str, ...] | None = None
+    _cell_slots: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    _is_reference: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
-    def correct(self, positions: np.ndarray, cells: tuple[str, ...]) -> np.ndarray:
-        """Views' positions (people, views, joints, 3) with every learned correction applied."""
-        out = positions
-        for v, cell in enumerate(cells):
-            if cell in self._corrections:
-                rotation, shift = self._corrections[cell]
-                out = out.copy() if out is positions else out
-                out[:, v] = positions[:, v] @ rotation.T + shift
+    def correct(
+        self, positions: np.ndarray, cells: tuple[str, ...], out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Views' positions (people, views, joints, 3) with every learned correction applied: in ``out``
+        if given (which may be positions itself), else in a copy, or positions itself if nothing applies."""
+        slots, _ = self._of(cells)
+        corrected = np.flatnonzero(self._slots.corrected[slots])
+        if out is None:
+            out = positions.copy() if corrected.size else positions
+        elif out is not positions:
+            out[...] = positions
+        if corrected.size:
+            slot = slots[corrected]
+            # Each corrected view's points times its rotation transposed, plus its shift.
+            turned = np.einsum("pvjk,vlk->pvjl", positions[:, corrected], self._slots.rotation[slot])
+            out[:, corrected] = turned + self._slots.shift[slot][:, None]
         return out
 
     def learn(self, positions: np.ndarray, seen: np.ndarray, cells: tuple[str, ...]) -> None:
         """Take this merge's correspondences: joints seen (people, views, joints) by a cell and a
         reference cell at once; ``positions`` as the cells report them, before any correction."""
-        refs = [v for v, c in enumerate(cells) if c in self.reference]
-        if not refs:
+        slots, is_reference = self._of(cells)
+        if not is_reference.any():
             return
-        count = seen[:, refs].sum(axis=1)
+        by_reference = seen[:, is_reference]
+        count = by_reference.sum(axis=1)
         ref_seen = count > 0
         if not ref_seen.any():
             return
-        total = np.where(seen[:, refs, :, None], positions[:, refs], 0.0).sum(axis=1)
+        total = np.where(by_reference[..., None], positions[:, is_reference], 0.0).sum(axis=1)
         ref_pos = total / np.maximum(count, 1)[..., None]
-        for v, cell in enumerate(cells):
-            if cell in self.reference:
-                continue
-            both = seen[:, v] & ref_seen
-            if both.sum() < 6:
-                continue
-            self._accumulate(cell, positions[:, v][both], ref_pos[both])
-
-    def _accumulate(self, cell: str, p: np.ndarray, q: np.ndarray) -> None:
-        sums = self._sums.setdefault(cell, _Sums())
-        sums.weight = _FORGET * sums.weight + len(p)
-        sums.p = _FORGET * sums.p + p.sum(axis=0)
-        sums.q = _FORGET * sums.q + q.sum(axis=0)
-        sums.pq = _FORGET * sums.pq + p.T @ q
-        sums.since_solved += 1
+        both = seen & ref_seen[:, None] & ~is_reference[:, None]
+        n = both.sum(axis=(0, 2))
+        learning = n >= _MIN_JOINTS
+        if not learning.any():
+            return
+        both, n, slot = both[:, learning], n[learning], slots[learning]
+        p = np.where(both[..., None], positions[:, learning], 0.0)
+        s = self._slots
+        s.weight[slot] = _FORGET * s.weight[slot] + n
+        s.p[slot] = _FORGET * s.p[slot] + p.sum(axis=(0, 2))
+        s.q[slot] = _FORGET * s.q[slot] + np.einsum("pvj,pjk->vk", both, ref_pos)
+        s.pq[slot] = _FORGET * s.pq[slot] + np.einsum("pvjk,pjl->vkl", p, ref_pos)
+        s.since_solved[slot] += 1
         # A calibration error changes slowly: solving every few merges follows it well enough.
-        if sums.weight >= _MIN_SAMPLES and sums.since_solved >= _SOLVE_EVERY:
-            sums.since_solved = 0
-            self._solve(cell, sums)
+        due = slot[(s.weight[slot] >= _MIN_SAMPLES) & (s.since_solved[slot] >= _SOLVE_EVERY)]
+        if due.size:
+            s.since_solved[due] = 0
+            self._solve(due)
 
-    def _solve(self, cell: str, sums: _Sums) -> None:
+    def _of(self, cells: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """(views,) each cell's slot (new cells get one), and whether it is a reference cell."""
+        if cells != self._cells:
+            new = [c for c in dict.fromkeys(cells) if c not in self._slot_of]
+            self._slots.grow(len(new))
+            for cell in new:
+                self._slot_of[cell] = len(self._slot_of)
+            self._cells = cells
+            self._cell_slots = np.array([self._slot_of[c] for c in cells], dtype=np.intp)
+            self._is_reference = np.array([c in self.reference for c in cells], dtype=bool)
+        return self._cell_slots, self._is_reference
+
+    def _solve(self, slot: np.ndarray) -> None:
         # Kabsch: the rotation best taking the cell's centred points onto the reference's.
-        p_mean, q_mean = sums.p / sums.weight, sums.q / sums.weight
-        covariance = sums.pq / sums.weight - np.outer(p_mean, q_mean)
+        s = self._slots
+        weight = s.weight[slot][:, None]
+        p_mean, q_mean = s.p[slot] / weight, s.q[slot] / weight
+        covariance = s.pq[slot] / weight[..., None] - p_mean[:, :, None] * q_mean[:, None, :]
         u, _, vt = np.linalg.svd(covariance)
-        d = np.sign(np.linalg.det(vt.T @ u.T))
-        rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-        shift = q_mean - rotation @ p_mean
-        turn = np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))
-        if turn <= _MAX_TURN_RAD and np.linalg.norm(q_mean - p_mean) <= _MAX_SHIFT_M:
-            self._corrections[cell] = (rotation, shift)
+        v, ut = vt.transpose(0, 2, 1), u.transpose(0, 2, 1)
+        flip = np.ones((slot.size, 3))
+        flip[:, 2] = np.sign(np.linalg.det(v @ ut))
+        rotation = (v * flip[:, None, :]) @ ut
+        shift = q_mean - np.einsum("nkl,nl->nk", rotation, p_mean)
+        turn = np.arccos(np.clip((np.trace(rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+        ok = (turn <= _MAX_TURN_RAD) & (np.linalg.norm(q_mean - p_mean, axis=-1) <= _MAX_SHIFT_M)
+        s.rotation[slot[ok]], s.shift[slot[ok]], s.corrected[slot[ok]] = rotation[ok], shift[ok], True
+
