@@ -22,6 +22,7 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,7 +133,9 @@ class WamtFusion:
         self._people = KeyedTable(_PERSON_DEFAULTS)
         self._views = KeyedTable(_VIEW_DEFAULTS)
         self._cell_codes: dict[str, int] = {}
-        self._samples: dict[int, list[np.ndarray]] = {}
+        # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
+        # NaN where not seen confidently.
+        self._samples: list[tuple[np.ndarray, np.ndarray]] = []
         refine = self.settings.refine_calibration and reference
         self._refiner = CalibrationRefiner(reference) if refine else None
 
@@ -201,8 +204,8 @@ class WamtFusion:
     def _forget(self, now: float) -> None:
         horizon = now - self.settings.forget_after_s
         alive = self._people.columns["last_s"] >= horizon
-        for pid in self._people.keys[~alive]:
-            self._samples.pop(int(pid), None)
+        if not alive.all():
+            self._drop_samples(self._people.keys[~alive])
         self._people.keep(alive)
         self._views.keep(self._views.columns["last_s"] >= horizon)
 
@@ -245,11 +248,13 @@ class WamtFusion:
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
         columns = self._people.columns
         learned = columns["learned"][rows]
+        if learned.all():
+            return _hold_bone_lengths(fused, columns["bone_lengths_m"][rows])
+        self._learn(rows[~learned], fused[~learned], conf[~learned], now)
+        if not learned.any():
+            return fused
         out = fused.copy()
-        if learned.any():
-            out[learned] = _hold_bone_lengths(fused[learned], columns["bone_lengths_m"][rows[learned]])
-        if not learned.all():
-            self._learn(rows[~learned], fused[~learned], conf[~learned], now)
+        out[learned] = _hold_bone_lengths(fused[learned], columns["bone_lengths_m"][rows[learned]])
         return out
 
     def _learn(self, rows: np.ndarray, pose: np.ndarray, conf: np.ndarray, now: float) -> None:
@@ -257,15 +262,27 @@ class WamtFusion:
         columns = self._people.columns
         lengths = np.linalg.norm(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT], axis=-1)
         seen = (conf[:, _BONE_CHILD] >= 1.0) & (conf[:, _BONE_PARENT] >= 1.0)
-        columns["profile_started_s"][rows] = np.where(
-            np.isnan(columns["profile_started_s"][rows]), now, columns["profile_started_s"][rows])
-        for row, sample in zip(rows, np.where(seen, lengths, np.nan)):
-            samples = self._samples.setdefault(int(self._people.keys[row]), [])
-            samples.append(sample)
-            if now - columns["profile_started_s"][row] >= self.settings.profile_seconds:
-                columns["bone_lengths_m"][row] = _median_lengths(np.stack(samples))
-                columns["learned"][row] = True
-                del self._samples[int(self._people.keys[row])]
+        started = columns["profile_started_s"][rows]
+        started = np.where(np.isnan(started), now, started)
+        columns["profile_started_s"][rows] = started
+        ids = self._people.keys[rows]
+        self._samples.append((ids, np.where(seen, lengths, np.nan)))
+        due = now - started >= self.settings.profile_seconds
+        if due.any():
+            columns["bone_lengths_m"][rows[due]] = _median_lengths(*self._logged(), ids[due])
+            columns["learned"][rows[due]] = True
+            self._drop_samples(ids[due])
+
+    def _logged(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every collected sample: the person's id (n,) and bone lengths (n, bones)."""
+        ids, lengths = zip(*self._samples)
+        return np.concatenate(ids), np.concatenate(lengths)
+
+    def _drop_samples(self, ids: np.ndarray) -> None:
+        if self._samples:
+            logged_ids, logged = self._logged()
+            kept = ~np.isin(logged_ids, ids)
+            self._samples = [(logged_ids[kept], logged[kept])]
 
 
 def _label_continuity(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,19 +302,28 @@ def _label_continuity(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
     """(P, 3) the people's smoothed velocity after the waist's filtered velocity of this merge."""
-    waist_known = np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True)
-    v = np.where(waist_known, np.nan_to_num(tracks.velocity[:, _WAIST]), 0.0)
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    v = tracks.velocity[:, _WAIST]
+    v = np.where(np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True) & np.isfinite(v), v, 0.0)
+    speed = np.sqrt((v * v).sum(axis=-1, keepdims=True))
     v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
     return 0.85 * velocity_m_s + 0.15 * v
 
 
-def _median_lengths(samples: np.ndarray) -> np.ndarray:
-    """(bones,) median of (samples, bones) lengths; bones never seen confidently stay free (NaN)."""
-    known = np.isfinite(samples).any(axis=0)
-    lengths = np.full(known.shape, np.nan)
-    lengths[known] = np.nanmedian(samples[:, known], axis=0)
-    return lengths
+def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.ndarray:
+    """(people, bones) the median of the samples (n, bones) of each of the people ``of``, by their ids (n,);
+    bones never seen confidently stay free (NaN)."""
+    mine = np.isin(ids, of)
+    by_id = np.argsort(of)
+    person = by_id[np.searchsorted(of, ids[mine], sorter=by_id)]
+    order = np.argsort(person, kind="stable")
+    person, samples = person[order], samples[mine][order]
+    counts = np.bincount(person, minlength=of.size)
+    # Each person's samples in a row, padded with NaN, which the median passes over.
+    padded = np.full((of.size, counts.max(), samples.shape[1]), np.nan)
+    padded[person, np.arange(person.size) - np.repeat(np.cumsum(counts) - counts, counts)] = samples
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the all-NaN median of a bone never seen
+        return np.nanmedian(padded, axis=1)
 
 
 def _mirror_evidence(sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray) -> np.ndarray:
@@ -470,6 +496,8 @@ def _mean_rotations(
 _INCIDENCE = np.zeros((_BONES, N_JOINTS))
 _INCIDENCE[np.arange(_BONES), _BONE_PARENT] = 1.0
 _INCIDENCE[np.arange(_BONES), _BONE_CHILD] = -1.0
+# Child less parent: each bone's vector.
+_BONE_VECTORS = -_INCIDENCE
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
@@ -482,7 +510,7 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 
     valid = (known[:, _BONE_CHILD, 0] & known[:, _BONE_PARENT, 0]) & np.isfinite(lengths)
     counts = np.maximum(valid.astype(float) @ np.abs(_INCIDENCE), 1.0)[..., None]
     for _ in range(iterations):
-        bone = -(_INCIDENCE @ out)
+        bone = _BONE_VECTORS @ out
         length = np.sqrt(np.einsum("pbk,pbk->pb", bone, bone))
         stretch = np.where(valid & (length > 1e-6), 0.5 * (length - lengths) / np.maximum(length, 1e-6), 0.0)
         out = out + (_INCIDENCE.T @ (bone * stretch[..., None])) / counts

@@ -63,12 +63,10 @@ def _settle(tracks: Tracks, seen: np.ndarray, bridge_s: float) -> tuple[Tracks, 
     """Give up joints unseen for longer than bridge_s; the tracks and which values are predictions."""
     unseen = np.where(seen, 0.0, tracks.unseen_s)
     lost = unseen > bridge_s
-    settled = replace(
-        tracks,
-        position=np.where(lost[..., None], np.nan, tracks.position),
-        velocity=np.where(lost[..., None], 0.0, tracks.velocity),
-        unseen_s=unseen,
-    )
+    if not lost.any():
+        return Tracks(tracks.position, tracks.velocity, unseen, tracks.covariance), ~seen
+    settled = Tracks(np.where(lost[..., None], np.nan, tracks.position),
+                     np.where(lost[..., None], 0.0, tracks.velocity), unseen, tracks.covariance)
     return settled, ~seen & ~lost
 
 
@@ -85,20 +83,25 @@ class KalmanFilter:
         position = tracks.predict(dt)
         p00, p01, p11 = _propagate(tracks.covariance, dt, self.acceleration_m_s2**2)
         seen = np.isfinite(measured).all(axis=-1) & np.isfinite(variance)
-        fresh = seen & ~(np.linalg.norm(measured - position, axis=-1) <= RESET_M)
+        residual = measured - position
+        # The norm as np.linalg.norm takes it, without its checks.
+        fresh = seen & ~(np.sqrt((residual * residual).sum(axis=-1)) <= RESET_M)
         correct = seen & ~fresh
         var = np.where(seen, variance, 1.0)
         innovation = p00 + var
-        gain_p, gain_v = p00 / innovation, p01 / innovation
-        residual = np.where(correct[..., None], measured - position, 0.0)
+        # The gains where a measurement corrects the joint; zero leaves the rest as predicted.
+        gain_p, gain_v = p00 / innovation * correct, p01 / innovation * correct
+        residual = np.where(correct[..., None], residual, 0.0)
         position = np.where(fresh[..., None], measured, position + gain_p[..., None] * residual)
         velocity = np.where(fresh[..., None], 0.0, tracks.velocity + gain_v[..., None] * residual)
         # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
-        c00 = np.where(correct, p00 - gain_p * p00, p00)
-        c01 = np.where(correct, p01 - gain_p * p01, p01)
-        c11 = np.where(correct, p11 - gain_v * p01, p11)
-        c00, c01, c11 = np.where(fresh, var, c00), np.where(fresh, 0.0, c01), np.where(fresh, 1.0, c11)
-        covariance = np.stack((np.stack((c00, c01), -1), np.stack((c01, c11), -1)), -2)
+        c01 = p01 - gain_p * p01
+        covariance = np.stack((p00 - gain_p * p00, c01, c01, p11 - gain_v * p01), -1)
+        if fresh.any():
+            # A fresh joint starts from its measurement, knowing nothing of its velocity.
+            covariance[fresh] = (0.0, 0.0, 0.0, 1.0)
+            covariance[fresh, 0] = var[fresh]
+        covariance = covariance.reshape(*covariance.shape[:-1], 2, 2)
         updated = Tracks(position, velocity, tracks.unseen_s + dt[:, None], covariance)
         return _settle(updated, seen, bridge_s)
 
