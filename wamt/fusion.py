@@ -228,12 +228,13 @@ class WamtFusion:
         limbs = np.take(flat, _LIMBS_BOTH_WAYS[:, None] + at, axis=1).reshape(3, 2, _LIMBS.size, at.size)
         expected = np.take(predicted.reshape(3, -1), _LIMBS[:, None] + person * n_joints, axis=1)
         sides = np.take(flat, _SIDES[:, None] + at, axis=1)
-        seen = _mirror_evidence(sides, velocity[person], _norm(limbs - expected[:, None]))
+        seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]))
         was, merges = c["mirrored"][rows], c["merges"][rows]
         # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
-        jumped, steady = _label_continuity(_norm(limbs - c["limbs"][rows].transpose(1, 2, 0)[:, None]))
+        last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
+        jumped, steady = _label_continuity(_distance(limbs, last[:, None]))
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
         memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
         score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
@@ -260,7 +261,8 @@ class WamtFusion:
     def _learn(self, rows: np.ndarray, pose: np.ndarray, conf: np.ndarray, now: float) -> None:
         """Collect the bone lengths of people still learning their profile; settle it after a while."""
         columns = self._people.columns
-        lengths = np.linalg.norm(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT], axis=-1)
+        # The norm as np.linalg.norm takes it, without its checks.
+        lengths = np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
         seen = (conf[:, _BONE_CHILD] >= 1.0) & (conf[:, _BONE_PARENT] >= 1.0)
         started = columns["profile_started_s"][rows]
         started = np.where(np.isnan(started), now, started)
@@ -341,18 +343,17 @@ def _mirror_evidence(sides: np.ndarray, velocity: np.ndarray, distance: np.ndarr
     lengths = _norm(towards)
     norms = _norm(facing) * lengths
     cues = np.empty((3, facing.shape[1]))
-    np.divide(_component_sum(facing[:, None] * towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
+    np.divide(_dot(facing[:, None], towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
     cues[1] = np.where(lengths[1] > 0.4, cues[1], np.nan)
     as_is, swapped = _nanmean(distance, axis=1)
     cues[2] = 2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6)
-    np.clip(cues, -1.0, 1.0, out=cues)
+    np.minimum(np.maximum(cues, -1.0, out=cues), 1.0, out=cues)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
     # faces. The previous pose counts least, since it carries any earlier mistake forward.
     known = np.isfinite(cues)
     weights = np.where(known, _CUE_WEIGHTS[:, None], 0.0)
-    total = weights.sum(axis=0)
-    weighed = (np.where(known, cues, 0.0) * weights).sum(axis=0)
-    return np.where(total > 0, weighed / np.maximum(total, 1e-9), 0.0)
+    # Where no cue is known, nothing weighs and the evidence is 0.
+    return (np.where(known, cues, 0.0) * weights).sum(axis=0) / np.maximum(weights.sum(axis=0), 1e-9)
 
 
 def _by_axis(a: np.ndarray) -> np.ndarray:
@@ -365,17 +366,31 @@ def _by_point(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a.transpose(*range(1, a.ndim), 0))
 
 
-def _component_sum(terms: np.ndarray) -> np.ndarray:
-    """Sum of 2 to 4 component planes (k, ...), even and odd components apart first: the order np.einsum
-    sums a contiguous (..., k) axis in, so that the component-major sums agree with those to the bit."""
-    even = terms[0] + terms[2] if len(terms) > 2 else terms[0]
-    odd = terms[1] + terms[3] if len(terms) > 3 else terms[1]
-    return even + odd
-
-
 def _norm(v: np.ndarray) -> np.ndarray:
     """Length of component-major vectors (k, ...)."""
-    return np.sqrt(_component_sum(v * v))
+    return np.sqrt(_dot(v, v))
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product of component-major vectors (k, ...), k = 2 to 4. One plane at a time, so that large
+    arrays stay in the cache; even and odd components apart first, the order np.einsum sums a contiguous
+    (..., k) axis in, so that results agree with those of points (..., k) to the bit."""
+    even = a[0] * b[0]
+    if len(a) > 2:
+        even += a[2] * b[2]
+    odd = a[1] * b[1]
+    if len(a) > 3:
+        odd += a[3] * b[3]
+    even += odd
+    return even
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance between component-major points a and b (3, ...), summed as :func:`_dot` sums."""
+    total = np.square(a[0] - b[0])
+    total += np.square(a[2] - b[2])
+    total += np.square(a[1] - b[1])
+    return np.sqrt(total, out=total)
 
 
 def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
@@ -413,7 +428,7 @@ def _unmirror(
 def _align(pos: np.ndarray, times: np.ndarray, now: float, velocity: np.ndarray) -> None:
     """Move each view (3, people, views, joints) forward to ``now`` along the person's fused velocity
     (people, 3) (at most 0.2 s), in place."""
-    age = np.clip(now - times, 0.0, 0.2)
+    age = np.minimum(np.maximum(now - times, 0.0), 0.2)
     pos += velocity.T[:, :, None, None] * age[:, None]
 
 
@@ -424,10 +439,11 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray,
         return np.where(seen, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
     offset = pos - views.sensor_positions.T[:, None, :, None]
     depth = _norm(offset)
-    off_axis = _component_sum(offset * views.sensor_axes.T[:, None, :, None]) / np.maximum(depth, 1e-6)
-    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * depth**2
+    off_axis = _dot(offset, views.sensor_axes.T[:, None, :, None])
+    off_axis /= np.maximum(depth, 1e-6)
+    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * np.square(depth, out=depth)
     # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
-    np.clip(off_axis, 0.0, 1.0, out=off_axis)
+    np.minimum(np.maximum(off_axis, 0.0, out=off_axis), 1.0, out=off_axis)
     sigma *= 1.0 + 2.0 * (1.0 - off_axis)
     sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
     np.multiply(sigma, _INFERRED_NOISE_FACTOR, out=sigma, where=conf < 1.0)
@@ -450,11 +466,13 @@ def _consistent(
     if unknown.any():
         # Without a prediction, the views' mean is the best guess of where they should agree.
         reference = np.where(unknown, _weighted_mean(pos, inverse)[0], predicted)
-    distance = _norm(pos - reference[:, :, None])
-    gate = sigmas * np.sqrt(3.0 * (var + 0.05**2))
-    close = seen & (distance <= gate)
-    nobody = ~close.any(axis=1, keepdims=True)
-    return close | (nobody & seen)
+    gate = var + 0.05**2
+    gate *= 3.0
+    gate = np.sqrt(gate, out=gate)
+    gate *= sigmas
+    close = seen & (_distance(pos, reference[:, :, None]) <= gate)
+    agreed = close.any(axis=1, keepdims=True)
+    return close if agreed.all() else close | (~agreed & seen)
 
 
 def _weighted_mean(pos: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -477,16 +495,18 @@ def _mean_rotations(
     n_people, n_views, n_joints = keep.shape
     if n_views == 0:
         return np.full((n_people, n_joints, 4), np.nan), np.zeros((n_people, n_joints))
-    q = _by_axis(rot)
-    usable = keep & (conf > 0) & np.isfinite(q).all(axis=0)
+    usable = keep & (conf > 0)
+    q = np.where(usable, _by_axis(rot), 0.0)
+    if not np.isfinite(q).all():
+        # A rotation missing where its confidence says it is there: left out.
+        usable &= np.isfinite(q).all(axis=0)
+        q = np.where(usable, q, 0.0)
     w = np.where(usable, weights, 0.0)
-    q = np.where(usable, q, 0.0)
-    most = (np.arange(n_people)[:, None] * n_views + np.argmax(w, axis=1)) * n_joints + np.arange(n_joints)
-    anchor = np.take(q.reshape(4, -1), most, axis=1)
+    anchor = q[:, np.arange(n_people)[:, None], np.argmax(w, axis=1), np.arange(n_joints)]
     # q and -q are the same rotation: weigh each view's value on the anchor's side.
-    np.negative(w, out=w, where=_component_sum(q * anchor[:, :, None]) < 0)
+    np.negative(w, out=w, where=_dot(q, anchor[:, :, None]) < 0)
     total = np.einsum("pvj,kpvj->kpj", w, q)
-    norm = np.sqrt(_component_sum(total * total))
+    norm = _norm(total)
     mean = np.full((4, n_people, n_joints), np.nan)
     np.divide(total, norm, out=mean, where=norm > 1e-9)
     return _by_point(mean), np.where(usable, conf, 0.0).max(axis=1)
