@@ -18,7 +18,6 @@ from .calibration import Transform, transform_frame
 from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker
-from .joints import N_JOINTS
 from .merge import Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
@@ -145,6 +144,8 @@ class Node:
         placed = m.position_confidence.max(axis=1) > 0
         if not placed.any():
             return Frame.empty(self.name, now, self._sequence)
+        if placed.all():
+            placed = slice(None)
         return Frame(
             cell=self.name,
             timestamp=float(sightings.timestamps.max()) if frames else now,
@@ -161,24 +162,28 @@ class Node:
         """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen."""
         n_people, n_views = people.size, sightings.n_views
         seen = np.flatnonzero(ids >= 0)
-        # The tracker matches a person at most once per view, so no two users share a place.
-        at = (np.searchsorted(people, ids[seen]), sightings.view[seen])
-        positions = np.full((n_people, n_views, N_JOINTS, 3), np.nan)
-        rotations = np.full((n_people, n_views, N_JOINTS, 4), np.nan)
-        pconf = np.zeros((n_people, n_views, N_JOINTS))
-        rconf = np.zeros((n_people, n_views, N_JOINTS))
-        weights = np.zeros((n_people, n_views, N_JOINTS))
-        local_ids = np.full((n_people, n_views), -1, dtype=np.int64)
-        positions[at] = sightings.positions[seen]
-        rotations[at] = sightings.rotations[seen]
-        pconf[at] = sightings.position_confidence[seen]
-        rconf[at] = sightings.rotation_confidence[seen]
-        weights[at] = sightings.weights[seen]
-        local_ids[at] = sightings.user_ids[seen]
+        # The user in each (person, view) place, -1 for none: the tracker matches a person at most once per
+        # view, so no two users share a place.
+        user = np.full((n_people, n_views), -1, dtype=np.intp)
+        user[np.searchsorted(people, ids[seen]), sightings.view[seen]] = seen
+        empty = user < 0
+        anyone = sightings.n_users > 0
+
+        def arranged(values: np.ndarray, missing: float) -> np.ndarray:
+            """values (users, ...) in their places (people, views, ...), ``missing`` where nobody is."""
+            if not anyone:
+                return np.full((n_people, n_views, *values.shape[1:]), missing, dtype=values.dtype)
+            out = values[user]
+            if empty.any():
+                out[empty] = missing
+            return out
+
         sensors = self._sensor_rows(sightings.cells)
         return Views(
-            positions, rotations, pconf, rconf, weights,
-            person_ids=people, view_cells=sightings.cells, local_ids=local_ids,
+            arranged(sightings.positions, np.nan), arranged(sightings.rotations, np.nan),
+            arranged(sightings.position_confidence, 0.0), arranged(sightings.rotation_confidence, 0.0),
+            arranged(sightings.weights, 0.0),
+            person_ids=people, view_cells=sightings.cells, local_ids=arranged(sightings.user_ids, -1),
             view_times=sightings.timestamps,
             sensor_positions=sensors[:, 0:3],
             sensor_axes=sensors[:, 3:6],
