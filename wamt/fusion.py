@@ -43,11 +43,13 @@ _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
 _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+# (x, z) -> (-z, x) on the floor: from the line across the body (left less right) to where it faces.
+_TURN_LEFT = np.array([[-1.0], [1.0]])
 # The limbs as labelled, then with left and right exchanged.
 _LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
-# Each side's hip and shoulder and each foot, then what they are measured from: the other side's hip and
-# shoulder, the ankles.
-_SIDES = np.concatenate((_LEFT, _FEET, _RIGHT, _ANKLES))
+# Each foot and each side's hip and shoulder, then what they are measured from: the ankles, the other
+# side's hip and shoulder.
+_SIDES = np.concatenate((_FEET, _LEFT, _ANKLES, _RIGHT))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -150,7 +152,7 @@ class WamtFusion:
 
     def __call__(self, views: Views) -> Merged:
         s = self.settings
-        now = float(np.max(views.view_times)) if views.view_times.size else views.time
+        now = float(views.view_times.max()) if views.view_times.size else views.time
         self._forget(now)
         rows = self._people.rows(views.person_ids)
         person = {name: self._people.columns[name][rows] for name in _TRACKED}
@@ -331,21 +333,22 @@ def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.
 def _mirror_evidence(sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """(n,) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
 
-    sides: (3, 8, n) world metres, each side's hip and shoulder and each foot, then the other side's hip
-    and shoulder and the ankles; velocity: (n, 3) the person's, m/s; distance: (2, limbs, n) metres of
+    sides: (3, 8, n) world metres, each foot and each side's hip and shoulder, then the ankles and the
+    other side's hip and shoulder; velocity: (n, 3) the person's, m/s; distance: (2, limbs, n) metres of
     the limbs from the predicted fused pose as labelled and with left and right swapped, NaN where unknown."""
-    # Left less right hip and shoulder, and foot less ankle on each side: (3, across or toes, 2, n).
-    offsets = (sides[:, :4] - sides[:, 4:]).reshape(3, 2, 2, sides.shape[-1])
-    across, toes = _mean_of_pair(offsets[:, :, 0], offsets[:, :, 1]).transpose(1, 0, 2)
-    facing = np.stack((-across[2], across[0]))
+    # Along the floor (x, z), foot less ankle on each side and left less right hip and shoulder, averaged:
+    # where the toes point, and the line across the body.
+    offsets = (sides[::2, :4] - sides[::2, 4:]).reshape(2, 2, 2, sides.shape[-1])
+    towards = _mean_of_pair(offsets[:, :, 0], offsets[:, :, 1])
+    facing = towards[::-1, 1] * _TURN_LEFT
     # The facing against where the toes point and where the person walks, (x and z, 2, n), at once.
-    towards = np.stack((toes[::2], velocity[:, ::2].T), axis=1)
+    towards[:, 1] = velocity[:, ::2].T
     lengths = _norm(towards)
     norms = _norm(facing) * lengths
     cues = np.empty((3, facing.shape[1]))
     np.divide(_dot(facing[:, None], towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
     cues[1] = np.where(lengths[1] > 0.4, cues[1], np.nan)
-    as_is, swapped = _nanmean(distance, axis=1)
+    as_is, swapped = _mean_known(distance)
     cues[2] = 2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6)
     np.minimum(np.maximum(cues, -1.0, out=cues), 1.0, out=cues)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
@@ -393,12 +396,12 @@ def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(total, out=total)
 
 
-def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
-    """Mean over ``axis`` of the finite values, NaN where there are none (without numpy's warning)."""
-    finite = np.isfinite(values)
-    count = finite.sum(axis=axis)
-    total = np.where(finite, values, 0.0).sum(axis=axis)
-    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+def _mean_known(distance: np.ndarray) -> np.ndarray:
+    """(2, n) mean over the limbs of distances (2, limbs, n) where known, NaN where none is."""
+    count = np.isfinite(distance).sum(axis=1)
+    # Distances are not negative: fmax passes them, and puts zero for the unknown (NaN) ones.
+    total = np.fmax(distance, 0.0).sum(axis=1)
+    return np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0)
 
 
 def _mean_of_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
