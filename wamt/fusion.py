@@ -449,7 +449,7 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray,
     np.minimum(np.maximum(off_axis, 0.0, out=off_axis), 1.0, out=off_axis)
     sigma *= 1.0 + 2.0 * (1.0 - off_axis)
     sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
-    np.multiply(sigma, _INFERRED_NOISE_FACTOR, out=sigma, where=conf < 1.0)
+    sigma *= np.where(conf < 1.0, _INFERRED_NOISE_FACTOR, 1.0)
     variance = np.square(sigma, out=sigma)
     variance += _TRACKER_OFFSET_M**2
     variance /= np.maximum(views.weights, 1e-9)
