@@ -500,19 +500,26 @@ def _mean_rotations(
         return np.full((n_people, n_joints, 4), np.nan), np.zeros((n_people, n_joints))
     usable = keep & (conf > 0)
     q = np.where(usable, _by_axis(rot), 0.0)
-    if not np.isfinite(q).all():
+    total = _aligned_sum(q, np.where(usable, weights, 0.0))
+    if not np.isfinite(total).all():
         # A rotation missing where its confidence says it is there: left out.
         usable &= np.isfinite(q).all(axis=0)
         q = np.where(usable, q, 0.0)
-    w = np.where(usable, weights, 0.0)
-    anchor = q[:, np.arange(n_people)[:, None], np.argmax(w, axis=1), np.arange(n_joints)]
-    # q and -q are the same rotation: weigh each view's value on the anchor's side.
-    np.negative(w, out=w, where=_dot(q, anchor[:, :, None]) < 0)
-    total = np.einsum("pvj,kpvj->kpj", w, q)
+        total = _aligned_sum(q, np.where(usable, weights, 0.0))
     norm = _norm(total)
     mean = np.full((4, n_people, n_joints), np.nan)
     np.divide(total, norm, out=mean, where=norm > 1e-9)
     return _by_point(mean), np.where(usable, conf, 0.0).max(axis=1)
+
+
+def _aligned_sum(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(4, people, joints) weighted sum over views of quaternions (4, people, views, joints), each on the
+    side of the most trusted view's."""
+    n_people, _, n_joints = weights.shape
+    anchor = q[:, np.arange(n_people)[:, None], np.argmax(weights, axis=1), np.arange(n_joints)]
+    # q and -q are the same rotation: weigh each view's value on the anchor's side.
+    weights = np.where(_dot(q, anchor[:, :, None]) < 0, -weights, weights)
+    return np.einsum("pvj,kpvj->kpj", weights, q)
 
 
 # Bone ends as a (bones, joints) matrix: a bone's shift moves its parent by +1 and its child by -1 of it.
