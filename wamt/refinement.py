@@ -78,9 +78,11 @@ class CalibrationRefiner:
             out[...] = positions
         if corrected.size:
             slot = slots[corrected]
-            # Each corrected view's points times its rotation transposed, plus its shift.
-            turned = np.einsum("pvjk,vlk->pvjl", positions[:, corrected], self._slots.rotation[slot])
-            out[:, corrected] = turned + self._slots.shift[slot][:, None]
+            # Each corrected view's points (3, people x joints) turned by its rotation, plus its shift.
+            points = _by_axis(positions)[:, :, corrected].transpose(2, 0, 1, 3)
+            turned = self._slots.rotation[slot] @ points.reshape(slot.size, 3, -1)
+            turned += self._slots.shift[slot][:, :, None]
+            _by_axis(out)[:, :, corrected] = turned.reshape(points.shape).transpose(1, 2, 0, 3)
         return out
 
     def learn(self, positions: np.ndarray, seen: np.ndarray, cells: tuple[str, ...]) -> None:
@@ -94,20 +96,26 @@ class CalibrationRefiner:
         ref_seen = count > 0
         if not ref_seen.any():
             return
-        total = np.where(by_reference[..., None], positions[:, is_reference], 0.0).sum(axis=1)
-        ref_pos = total / np.maximum(count, 1)[..., None]
+        xyz = _by_axis(positions)
+        ref_pos = np.where(by_reference, xyz[:, :, is_reference], 0.0).sum(axis=2) / np.maximum(count, 1)
         both = seen & ref_seen[:, None] & ~is_reference[:, None]
-        n = both.sum(axis=(0, 2))
-        learning = n >= _MIN_JOINTS
+        # Per view, a matrix over people x joints of its correspondences (zero where there is none): the
+        # cell's points and a one; times the reference's points and a one, it holds all sums at once.
+        n_people, n_views, n_joints = both.shape
+        cell = np.empty((n_views, 4, n_people, n_joints))
+        cell[:, :3] = np.where(both, xyz, 0.0).transpose(2, 0, 1, 3)
+        cell[:, 3] = both.transpose(1, 0, 2)
+        reference = np.ones((n_people * n_joints, 4))
+        reference[:, :3] = ref_pos.reshape(3, -1).T
+        sums = cell.reshape(n_views, 4, -1) @ reference
+        learning = sums[:, 3, 3] >= _MIN_JOINTS
         if not learning.any():
             return
-        both, n, slot = both[:, learning], n[learning], slots[learning]
-        p = np.where(both[..., None], positions[:, learning], 0.0)
-        s = self._slots
-        s.weight[slot] = _FORGET * s.weight[slot] + n
-        s.p[slot] = _FORGET * s.p[slot] + p.sum(axis=(0, 2))
-        s.q[slot] = _FORGET * s.q[slot] + np.einsum("pvj,pjk->vk", both, ref_pos)
-        s.pq[slot] = _FORGET * s.pq[slot] + np.einsum("pvjk,pjl->vkl", p, ref_pos)
+        s, slot, sums = self._slots, slots[learning], sums[learning]
+        s.weight[slot] = _FORGET * s.weight[slot] + sums[:, 3, 3]
+        s.p[slot] = _FORGET * s.p[slot] + sums[:, :3, 3]
+        s.q[slot] = _FORGET * s.q[slot] + sums[:, 3, :3]
+        s.pq[slot] = _FORGET * s.pq[slot] + sums[:, :3, :3]
         s.since_solved[slot] += 1
         # A calibration error changes slowly: solving every few merges follows it well enough.
         due = slot[(s.weight[slot] >= _MIN_SAMPLES) & (s.since_solved[slot] >= _SOLVE_EVERY)]
@@ -143,3 +151,8 @@ class CalibrationRefiner:
         ok = (turn <= _MAX_TURN_RAD) & (np.linalg.norm(q_mean - p_mean, axis=-1) <= _MAX_SHIFT_M)
         s.rotation[slot[ok]], s.shift[slot[ok]], s.corrected[slot[ok]] = rotation[ok], shift[ok], True
 
+
+def _by_axis(positions: np.ndarray) -> np.ndarray:
+    """(people, views, joints, 3) -> a view (3, people, views, joints): the fusion keeps its positions
+    component-major, so that this is a contiguous array there and the sums over joints run over planes."""
+    return positions.transpose(3, 0, 1, 2)
