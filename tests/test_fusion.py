@@ -220,12 +220,33 @@ def test_bones_are_held_to_the_learned_profile():
     fusion = WamtFusion(plain(skeleton_profile=True, profile_seconds=0.5))
     for k in range(20):
         fusion(views([truth], [[0, 1, 0]], t=k / 30))
-    profile = fusion.profiles[1].bone_lengths_m
-    assert profile is not None
+    assert 1 in fusion.skeleton_profiles()
     stretched = truth.copy()
     elbow, wrist = joint_index("left_elbow"), joint_index("left_wrist")
     stretched[wrist] += (truth[wrist] - truth[elbow]) * 0.3
     fused = fusion(views([stretched], [[0, 1, 0]], t=1.0))
+    true_length = np.linalg.norm(truth[wrist] - truth[elbow])
+    raw_length = np.linalg.norm(stretched[wrist] - stretched[elbow])
+    fused_length = np.linalg.norm(fused.positions[0, wrist] - fused.positions[0, elbow])
+    assert abs(fused_length - true_length) < 0.5 * abs(raw_length - true_length)
+
+
+def test_a_profile_handed_down_holds_the_bones_at_once():
+    truth = standing()
+    elbow, wrist = joint_index("left_elbow"), joint_index("left_wrist")
+    learner = WamtFusion(plain(skeleton_profile=True, profile_seconds=0.5))
+    for k in range(20):
+        learner(views([truth], [[0, 1, 0]], t=k / 30))
+    profile = learner.skeleton_profiles()[1]
+    # A node below that has seen the person for one frame only, with a wrong forearm.
+    below = WamtFusion(plain(skeleton_profile=True, profile_seconds=2.0))
+    stretched = truth.copy()
+    stretched[wrist] += (truth[wrist] - truth[elbow]) * 0.3
+    below(views([stretched], [[0, 1, 0]], t=0.0))
+    assert below.skeleton_profiles() == {}
+    assert below.adopt_profiles({1: profile, 99: profile}) == 1
+    np.testing.assert_array_equal(below.skeleton_profiles()[1], profile)
+    fused = below(views([stretched], [[0, 1, 0]], t=1 / 30))
     true_length = np.linalg.norm(truth[wrist] - truth[elbow])
     raw_length = np.linalg.norm(stretched[wrist] - stretched[elbow])
     fused_length = np.linalg.norm(fused.positions[0, wrist] - fused.positions[0, elbow])

@@ -182,3 +182,25 @@ def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
     np.testing.assert_allclose(views[1].sensor_positions, [[1.0, 0.0, 0.0]])
     np.testing.assert_allclose(views[1].sensor_axes, [[1.0, 0.0, 0.0]], atol=1e-12)
     assert views[1].noise_m[0] == sensor_model("kinect-v2").noise_m
+
+
+def test_learned_profiles_are_handed_to_the_nodes_below_under_their_own_ids():
+    from wamt.fusion import FusionSettings, WamtFusion
+
+    fusion = WamtFusion(FusionSettings(profile_seconds=0.2))
+    n = Node("root", {"pc-a": Transform.identity(), "pc-b": Transform.identity()}, RATE, fusion,
+             identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    for k in range(15):
+        t = k * PERIOD
+        a = frame("pc-a", t, (0, 1, 2), seq=k + 1)
+        b = frame("pc-b", t, (0, 1, 2), seq=k + 1)
+        b = Frame(b.cell, b.timestamp, b.sequence, np.array([42]), b.positions, b.rotations,
+                  b.position_confidence, b.rotation_confidence, b.weights)
+        n.submit(a, t)
+        n.submit(b, t)
+    handed = n.profiles_for({"pc-b"})
+    assert list(handed) == ["pc-b"] and list(handed["pc-b"]) == [42]
+    (person,) = fusion.skeleton_profiles()
+    np.testing.assert_array_equal(handed["pc-b"][42], fusion.skeleton_profiles()[person])
+    assert n.adopt_profiles({person: handed["pc-b"][42]}) == 1
+    assert Node("x", {"a": Transform.identity()}, RATE, merge.strategy("paper")).profiles_for({"a"}) == {}

@@ -198,10 +198,10 @@ def test_three_nodes_with_one_cell_each_under_a_root_track_the_walker(tmp_path):
     sock, port = json_socket()
     tree = Tree(config, tmp_path, port)
     try:
-        tree.start("root", 6.0, root=True)
+        tree.start("root", 8.0, root=True)
         for name in ("pc-left", "pc-center", "pc-right"):
-            tree.start(name, 5.5)
-        docs = receive(sock, 6.5)
+            tree.start(name, 7.5)
+        docs = receive(sock, 8.5)
         tree.wait()
     finally:
         tree.stop()
@@ -214,6 +214,11 @@ def test_three_nodes_with_one_cell_each_under_a_root_track_the_walker(tmp_path):
     # The walker starts outside the views and enters the left one about 1.5 s in.
     assert len(times) > 60, f"only {len(times)} root frames with the walker"
     assert np.median(errors) < MAX_MEDIAN_ERROR_M
+    # The root learns the walker's skeleton in its first confident seconds and hands it to the nodes
+    # that see him, under their own ids.
+    held = [n for n in ("pc-left", "pc-center", "pc-right")
+            if "holds 1 people to the skeleton profiles from its parent" in tree.log(n)]
+    assert held, "no node took the walker's skeleton profile from the root"
 
 
 def test_a_mixed_tree_merges_local_and_networked_cells(tmp_path):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +35,7 @@ from .refinement import CalibrationRefiner
 from .table import KeyedTable, pair_keys
 from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 
-__all__ = ["FusionSettings", "WamtFusion", "PersonProfile"]
+__all__ = ["FusionSettings", "WamtFusion"]
 
 _UP = np.array([0.0, 1.0, 0.0])
 _HALF_TURN = quaternion.from_axis_angle(_UP, math.pi)
@@ -82,14 +83,6 @@ class FusionSettings:
     profile_seconds: float = 2.0
     refine_calibration: bool = True
     forget_after_s: float = 2.0
-
-
-@dataclass(frozen=True)
-class PersonProfile:
-    """A person's skeleton, learned from their first confident seconds: bone lengths (bones,) metres,
-    NaN for bones never seen confidently; None while still learning."""
-
-    bone_lengths_m: np.ndarray | None
 
 
 _BONES = _BONE_CHILD.size
@@ -141,14 +134,25 @@ class WamtFusion:
         refine = self.settings.refine_calibration and reference
         self._refiner = CalibrationRefiner(reference) if refine else None
 
-    @property
-    def profiles(self) -> dict[int, PersonProfile]:
-        """The skeleton profile of every person being tracked, by global id (to hand down the tree)."""
-        columns = self._people.columns
-        return {
-            int(pid): PersonProfile(lengths.copy() if learned else None)
-            for pid, lengths, learned in zip(self._people.keys, columns["bone_lengths_m"], columns["learned"])
-        }
+    def skeleton_profiles(self) -> dict[int, np.ndarray]:
+        """The learned skeleton of every person tracked who has one: global id -> bone lengths (bones,)
+        metres, NaN for a bone never seen confidently (what a node hands down the tree)."""
+        learned = self._people.columns["learned"]
+        lengths = self._people.columns["bone_lengths_m"][learned]
+        return {int(pid): person for pid, person in zip(self._people.keys[learned], lengths)}
+
+    def adopt_profiles(self, profiles: Mapping[int, np.ndarray]) -> int:
+        """Hold the people with these ids to these bone lengths from now on (learned by a node above,
+        from more views); how many of them are tracked here."""
+        ids = np.fromiter(profiles, dtype=np.int64, count=len(profiles))
+        rows = self._people.find(ids)
+        tracked = rows >= 0
+        if tracked.any():
+            columns = self._people.columns
+            columns["bone_lengths_m"][rows[tracked]] = np.stack([profiles[int(i)] for i in ids[tracked]])
+            columns["learned"][rows[tracked]] = True
+            self._drop_samples(ids[tracked])
+        return int(tracked.sum())
 
     def __call__(self, views: Views) -> Merged:
         s = self.settings
