@@ -114,7 +114,7 @@ def test_a_malformed_state_is_refused(data):
 def test_profiles_change_the_simulated_people():
     rig = load_rig(CONFIG / "fig1c-cell-per-node.toml")
     state = TreeState(0.0, {"center": Transform.identity()}, {"walker": 1.5})
-    assert state.apply_profiles(rig).people[0].height_m == 1.5
+    assert state.apply_heights(rig).people[0].height_m == 1.5
 
 
 class Tree:

@@ -19,9 +19,10 @@ key                                    meaning
 ``cell.node``                          (in ``[[cell]]``) the node owning the cell, default the root
 =====================================  ==================================================================
 
-What the root distributes (:class:`TreeState`): the calibration of every cell (world_from_cell), the
-skeleton profiles (each simulated person's height) and the simulation epoch (Unix time of motion
-time 0), so simulated cells on every machine simulate the same world.
+What the root distributes (:class:`TreeState`): the calibration of every cell (world_from_cell), each
+simulated person's height and the simulation epoch (Unix time of motion time 0), so simulated cells on
+every machine simulate the same world. Learned skeleton profiles go down live, from every node to its
+children (:func:`profiles_to_bytes`).
 """
 
 from __future__ import annotations
@@ -209,7 +210,7 @@ def default_state_file(tree: Tree, name: str) -> Path:
 
 @dataclass(frozen=True, eq=False)
 class TreeState:
-    """What the root hands down: epoch_s (Unix s of motion time 0), world_from_cell and profiles."""
+    """What the root hands down: epoch_s (Unix s of motion time 0), world_from_cell and heights_m."""
 
     epoch_s: float
     world_from_cell: dict[str, Transform]
@@ -221,8 +222,8 @@ class TreeState:
         heights = {p.name: p.height_m for p in rig.people if p.height_m is not None}
         return cls(epoch_s, rig.world_from_cell(), heights)
 
-    def apply_profiles(self, rig: Rig) -> Rig:
-        """``rig`` with its people's heights replaced by the distributed skeleton profiles."""
+    def apply_heights(self, rig: Rig) -> Rig:
+        """``rig`` with its people's heights replaced by the distributed ones."""
         people = tuple(
             replace(p, height_m=self.heights_m[p.name]) if p.name in self.heights_m and p.height_m else p
             for p in rig.people

@@ -100,7 +100,7 @@ HAND_DOWN_PERIOD_S = 1.0
 class TreeNode:
     """One node of ``tree``: local cells, children through a Downlink, the parent through an Uplink.
 
-    The root makes the state (calibration, profiles, epoch) from the rig; every other node takes it
+    The root makes the state (calibration, heights, epoch) from the rig; every other node takes it
     from its parent, stores it in ``state_file`` and starts from that file when restarted.
     """
 
@@ -236,7 +236,7 @@ class _StateApplier:
         log.info("node %s: calibrated, simulation time 0 is %.6f", self.name, state.epoch_s)
 
     def _simulate(self, state: TreeState) -> None:
-        rig = state.apply_profiles(self.tree.rig)
+        rig = state.apply_heights(self.tree.rig)
         simulated = {c.name: c for c in build_simulation(rig, state.epoch_s, self.rate_hz).cells}
         for cell in self.cells:
             cell.current = simulated[cell.name]
