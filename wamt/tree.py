@@ -27,9 +27,11 @@ children (:func:`profiles_to_bytes`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -241,20 +243,13 @@ class TreeState:
     @classmethod
     def from_bytes(cls, data: bytes, source: str) -> TreeState:
         """Parse and check; raises WamtError naming ``source`` and the problem."""
-        if len(data) > MAX_STATE_BYTES:
-            raise WamtError(f"{source}: tree state of {len(data)} bytes exceeds {MAX_STATE_BYTES}")
-        try:
-            doc = json.loads(data.decode("utf-8"))
-            if doc["version"] != STATE_VERSION:
-                raise WamtError(f"{source}: tree state version {doc['version']}, expected {STATE_VERSION}")
+        with _parsing(source, "tree state", data) as doc:
             epoch = _finite(doc["epoch_s"])
             cells = {
                 str(name): Transform(np.array(t["rotation"], float), np.array(t["translation"], float))
                 for name, t in doc["cells"].items()
             }
             heights = {str(name): _finite(h) for name, h in doc["heights_m"].items()}
-        except (ValueError, KeyError, TypeError, AttributeError) as err:
-            raise WamtError(f"{source}: malformed tree state ({type(err).__name__}: {err})") from err
         return cls(epoch, cells, heights)
 
     def save(self, path: Path) -> None:
@@ -295,13 +290,8 @@ def profiles_to_bytes(profiles: dict[int, np.ndarray]) -> bytes:
 
 def profiles_from_bytes(data: bytes, source: str) -> dict[int, np.ndarray]:
     """Parse and check profiles made by :func:`profiles_to_bytes`; raises WamtError naming the problem."""
-    if len(data) > MAX_STATE_BYTES:
-        raise WamtError(f"{source}: skeleton profiles of {len(data)} bytes exceed {MAX_STATE_BYTES}")
-    try:
-        doc = json.loads(data.decode("utf-8"))
-        if doc["version"] != STATE_VERSION:
-            raise WamtError(f"{source}: skeleton profiles version {doc['version']}, expected {STATE_VERSION}")
-        profiles = {}
+    profiles = {}
+    with _parsing(source, "skeleton profiles", data) as doc:
         for pid, lengths in doc["profiles"].items():
             if len(lengths) != _BONES:
                 raise ValueError(f"person {pid} has {len(lengths)} bone lengths, expected {_BONES}")
@@ -309,6 +299,19 @@ def profiles_from_bytes(data: bytes, source: str) -> dict[int, np.ndarray]:
             if np.any(values[np.isfinite(values)] <= 0.0) or np.any(values[np.isfinite(values)] > _MAX_BONE_M):
                 raise ValueError(f"person {pid} has a bone length outside (0, {_MAX_BONE_M}] m")
             profiles[int(pid)] = values
-    except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as err:
-        raise WamtError(f"{source}: malformed skeleton profiles ({type(err).__name__}: {err})") from err
     return profiles
+
+
+@contextlib.contextmanager
+def _parsing(source: str, what: str, data: bytes) -> Iterator[dict[str, Any]]:
+    """The JSON document in ``data``, checked for size and version; any error in the ``with`` body or
+    the document becomes a WamtError naming ``source`` and ``what``."""
+    if len(data) > MAX_STATE_BYTES:
+        raise WamtError(f"{source}: {what} of {len(data)} bytes exceed {MAX_STATE_BYTES}")
+    try:
+        doc = json.loads(data.decode("utf-8"))
+        if doc["version"] != STATE_VERSION:
+            raise WamtError(f"{source}: {what} version {doc['version']}, expected {STATE_VERSION}")
+        yield doc
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise WamtError(f"{source}: malformed {what} ({type(err).__name__}: {err})") from err
