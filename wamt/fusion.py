@@ -309,7 +309,8 @@ def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
     v = tracks.velocity[:, _WAIST]
     v = np.where(np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True) & np.isfinite(v), v, 0.0)
     speed = np.sqrt((v * v).sum(axis=-1, keepdims=True))
-    v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
+    if not (speed <= _MAX_SPEED_M_S).all():
+        v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
     return 0.85 * velocity_m_s + 0.15 * v
 
 
@@ -405,10 +406,10 @@ def _mean_known(distance: np.ndarray) -> np.ndarray:
 
 
 def _mean_of_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Mean of component-major vectors a and b (3, ...) where both are known, else the known one, else NaN
+    """Mean of vectors a and b where both are known, else the known one (np.fmax passes over NaN), else NaN
     (a vector is NaN in all its components or none)."""
-    a_known, b_known = np.isfinite(a[0]), np.isfinite(b[0])
-    return np.where(a_known & b_known, (a + b) * 0.5, np.where(a_known, a, b))
+    mean = (a + b) * 0.5
+    return np.where(np.isnan(mean), np.fmax(a, b), mean)
 
 
 def _unmirror(
