@@ -28,6 +28,9 @@ class KeyedTable:
         self.columns: dict[str, np.ndarray] = {
             name: np.zeros((0, *value.shape), dtype=value.dtype) for name, value in self._defaults.items()
         }
+        # The keys rows() was last asked for and their rows, while no row has moved: a merge mostly asks
+        # for the same keys as the one before.
+        self._asked: tuple[np.ndarray, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return int(self.keys.size)
@@ -42,23 +45,31 @@ class KeyedTable:
         return np.where(self.keys[rows] == keys, rows, -1)
 
     def rows(self, keys: np.ndarray) -> np.ndarray:
-        """The row of each key, adding rows with the default values for keys not yet in the table."""
+        """The row of each key (read-only), adding rows with the default values for keys not yet in the
+        table."""
         keys = np.asarray(keys, dtype=np.int64)
+        asked = self._asked
+        if asked is not None and asked[0].shape == keys.shape and (asked[0] == keys).all():
+            return asked[1]
         rows = self.find(keys)
         missing = rows < 0
         if missing.any():
             self._insert(np.unique(keys[missing]))
             rows = self.find(keys)
+        rows.setflags(write=False)
+        self._asked = (keys.copy(), rows)
         return rows
 
     def keep(self, mask: np.ndarray) -> None:
         """Drop the rows where ``mask`` is False."""
         if mask.all():
             return
+        self._asked = None
         self.keys = self.keys[mask]
         self.columns = {name: column[mask] for name, column in self.columns.items()}
 
     def _insert(self, new_keys: np.ndarray) -> None:
+        self._asked = None
         keys = np.concatenate((self.keys, new_keys))
         order = np.argsort(keys, kind="stable")
         self.keys = keys[order]

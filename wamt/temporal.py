@@ -80,25 +80,26 @@ class KalmanFilter:
         self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 0.0)
-        position = tracks.predict(dt)
+        position = tracks.position + tracks.velocity * dt[:, None, None]
         p00, p01, p11 = _propagate(tracks.covariance, dt, self.acceleration_m_s2**2)
         seen = np.isfinite(measured).all(axis=-1) & np.isfinite(variance)
         residual = measured - position
-        # The norm as np.linalg.norm takes it, without its checks.
-        fresh = seen & ~(np.sqrt((residual * residual).sum(axis=-1)) <= RESET_M)
-        correct = seen & ~fresh
+        # The norm as np.linalg.norm takes it, without its checks. Further off, a joint starts afresh.
+        correct = seen & (np.sqrt((residual * residual).sum(axis=-1)) <= RESET_M)
+        fresh = seen ^ correct
         var = np.where(seen, variance, 1.0)
         innovation = p00 + var
         # The gains where a measurement corrects the joint; zero leaves the rest as predicted.
         gain_p, gain_v = p00 / innovation * correct, p01 / innovation * correct
         residual = np.where(correct[..., None], residual, 0.0)
-        position = np.where(fresh[..., None], measured, position + gain_p[..., None] * residual)
-        velocity = np.where(fresh[..., None], 0.0, tracks.velocity + gain_v[..., None] * residual)
+        position += gain_p[..., None] * residual
+        velocity = tracks.velocity + gain_v[..., None] * residual
         # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
         c01 = p01 - gain_p * p01
         covariance = np.stack((p00 - gain_p * p00, c01, c01, p11 - gain_v * p01), -1)
         if fresh.any():
             # A fresh joint starts from its measurement, knowing nothing of its velocity.
+            position[fresh], velocity[fresh] = measured[fresh], 0.0
             covariance[fresh] = (0.0, 0.0, 0.0, 1.0)
             covariance[fresh, 0] = var[fresh]
         covariance = covariance.reshape(*covariance.shape[:-1], 2, 2)
@@ -110,8 +111,9 @@ def _propagate(covariance: np.ndarray, dt: np.ndarray, q: float) -> tuple[np.nda
     """F P F^T + Q for F = [[1, dt], [0, 1]]: the covariance's (P, J) entries 00, 01 and 11."""
     dt = dt[:, None]
     c00, c01, c11 = covariance[..., 0, 0], covariance[..., 0, 1], covariance[..., 1, 1]
-    p00 = c00 + 2.0 * dt * c01 + dt * dt * c11 + q * dt**3 / 3.0
-    p01 = c01 + dt * c11 + q * dt**2 / 2.0
+    squared = dt * dt
+    p00 = c00 + 2.0 * dt * c01 + squared * c11 + q * dt**3 / 3.0
+    p01 = c01 + dt * c11 + q * squared / 2.0
     p11 = c11 + q * dt
     return p00, p01, p11
 
