@@ -135,6 +135,8 @@ class WamtFusion:
         self._people = KeyedTable(_PERSON_DEFAULTS)
         self._views = KeyedTable(_VIEW_DEFAULTS)
         self._cell_codes: dict[str, int] = {}
+        # The last merge's cells and their codes: the same cells mostly merge round after round.
+        self._coded: tuple[tuple[str, ...], np.ndarray] | None = None
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
@@ -218,15 +220,14 @@ class WamtFusion:
 
         pos: (3, people, views, joints) the views' positions; predicted: (3, people, joints) the fused pose
         expected now, NaN where unknown; velocity: (people, 3) m/s."""
-        person, view = np.nonzero(views.local_ids >= 0)
-        codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in views.view_cells],
-                         dtype=np.int64)
-        rows = self._views.rows(pair_keys(codes[view], views.local_ids[person, view]))
-        c = self._views.columns
+        pair = np.flatnonzero(views.local_ids >= 0)
         n_people, n_views, n_joints = pos.shape[1:]
+        person, view = np.divmod(pair, n_views)
+        rows = self._views.rows(pair_keys(self._codes(views.view_cells)[view], views.local_ids.ravel()[pair]))
+        c = self._views.columns
         # Joints of the seen (person, view) pairs as (3, joints, pairs): the pairs last, for long inner loops.
         # The limbs are (3, as labelled or exchanged, limbs, pairs), and measured from the predicted pose's.
-        flat, at = pos.reshape(3, -1), (person * n_views + view) * n_joints
+        flat, at = pos.reshape(3, -1), pair * n_joints
         limbs = np.take(flat, _LIMBS_BOTH_WAYS[:, None] + at, axis=1).reshape(3, 2, _LIMBS.size, at.size)
         expected = np.take(predicted.reshape(3, -1), _LIMBS[:, None] + person * n_joints, axis=1)
         sides = np.take(flat, _SIDES[:, None] + at, axis=1)
@@ -248,14 +249,22 @@ class WamtFusion:
         c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
         return person[mirrored], view[mirrored]
 
+    def _codes(self, cells: tuple[str, ...]) -> np.ndarray:
+        """(views,) int64 the code of each view's cell, the same from merge to merge."""
+        if self._coded is None or self._coded[0] != cells:
+            codes = [self._cell_codes.setdefault(c, len(self._cell_codes)) for c in cells]
+            self._coded = (cells, np.array(codes, dtype=np.int64))
+        return self._coded[1]
+
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
         columns = self._people.columns
         learned = columns["learned"][rows]
         if learned.all():
             return _hold_bone_lengths(fused, columns["bone_lengths_m"][rows])
-        self._learn(rows[~learned], fused[~learned], conf[~learned], now)
         if not learned.any():
+            self._learn(rows, fused, conf, now)
             return fused
+        self._learn(rows[~learned], fused[~learned], conf[~learned], now)
         out = fused.copy()
         out[learned] = _hold_bone_lengths(fused[learned], columns["bone_lengths_m"][rows[learned]])
         return out
@@ -265,7 +274,8 @@ class WamtFusion:
         columns = self._people.columns
         # The norm as np.linalg.norm takes it, without its checks.
         lengths = np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
-        seen = (conf[:, _BONE_CHILD] >= 1.0) & (conf[:, _BONE_PARENT] >= 1.0)
+        sure = conf >= 1.0
+        seen = sure[:, _BONE_CHILD] & sure[:, _BONE_PARENT]
         started = columns["profile_started_s"][rows]
         started = np.where(np.isnan(started), now, started)
         columns["profile_started_s"][rows] = started
@@ -443,12 +453,12 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray,
         return np.where(seen, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
     offset = pos - views.sensor_positions.T[:, None, :, None]
     depth = _norm(offset)
-    off_axis = _dot(offset, views.sensor_axes.T[:, None, :, None])
-    off_axis /= np.maximum(depth, 1e-6)
+    cos_axis = _dot(offset, views.sensor_axes.T[:, None, :, None])
+    cos_axis /= np.maximum(depth, 1e-6)
     sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * np.square(depth, out=depth)
     # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
-    np.minimum(np.maximum(off_axis, 0.0, out=off_axis), 1.0, out=off_axis)
-    sigma *= 1.0 + 2.0 * (1.0 - off_axis)
+    np.minimum(np.maximum(cos_axis, 0.0, out=cos_axis), 1.0, out=cos_axis)
+    sigma *= 1.0 + 2.0 * (1.0 - cos_axis)
     sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
     sigma *= np.where(conf < 1.0, _INFERRED_NOISE_FACTOR, 1.0)
     variance = np.square(sigma, out=sigma)
