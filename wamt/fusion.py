@@ -5,7 +5,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 
 1. *unmirror*: a tracker that sees a person from behind reports left and right swapped. A view is taken
    to be mirrored when its labels disagree with where the person's toes point, with the way the person
-   walks, and with the previous fused pose; the decision has hysteresis per cell and user.
+   walks, and with the previous fused pose; the decision has hysteresis per cell and user. Views of a
+   node below (no sensor model behind them) come unmirrored already.
 2. *time_align*: views are brought to the newest view's time with the person's fused velocity.
 3. *quality_weights*: each view weighs by the inverse of its expected variance: the sensor model's noise
    at that distance, larger off the sensor's axis and for inferred joints.
@@ -171,7 +172,8 @@ class WamtFusion:
         predicted = _by_axis(tracks.predict(dt_s))
         pos = _by_axis(views.positions)
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
-        if s.unmirror:
+        # A node below sends its people unmirrored already (no sensor model stands behind its views).
+        if s.unmirror and np.isfinite(views.noise_m).any():
             mirrored = self._mirrored(views, pos, velocity, predicted, now)
             rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)
         if self._refiner is not None:
