@@ -8,6 +8,7 @@ import pytest
 from wamt import merge, quaternion
 from wamt.calibration import Transform
 from wamt.errors import FrameError
+from wamt.fusion import FusionSettings, WamtFusion
 from wamt.identity import IdentityParams, IdentityTracker
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.node import Node
@@ -185,8 +186,6 @@ def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
 
 
 def test_learned_profiles_are_handed_to_the_nodes_below_under_their_own_ids():
-    from wamt.fusion import FusionSettings, WamtFusion
-
     fusion = WamtFusion(FusionSettings(profile_seconds=0.2))
     n = Node("root", {"pc-a": Transform.identity(), "pc-b": Transform.identity()}, RATE, fusion,
              identities=IdentityTracker(IdentityParams(confirm_after=1)))
