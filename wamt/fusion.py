@@ -33,7 +33,7 @@ from . import quaternion
 from .joints import MIRROR, N_JOINTS, PARENTS, joint_index
 from .merge import Merged, Views
 from .refinement import CalibrationRefiner
-from .table import KeyedTable, pair_keys
+from .table import CellCodes, KeyedTable, pair_keys
 from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 
 __all__ = ["FusionSettings", "WamtFusion"]
@@ -128,9 +128,7 @@ class WamtFusion:
         self._filter = make_filter(self.settings)
         self._people = KeyedTable(_PERSON_DEFAULTS)
         self._views = KeyedTable(_VIEW_DEFAULTS)
-        self._cell_codes: dict[str, int] = {}
-        # The last merge's cells and their codes: the same cells mostly merge round after round.
-        self._coded: tuple[tuple[str, ...], np.ndarray] | None = None
+        self._codes = CellCodes()
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
@@ -254,13 +252,6 @@ class WamtFusion:
         c["score"][rows], c["mirrored"][rows], c["last_s"][rows] = score, mirrored, now
         c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
         return person[mirrored], view[mirrored]
-
-    def _codes(self, cells: tuple[str, ...]) -> np.ndarray:
-        """(views,) int64 the code of each view's cell, the same from merge to merge."""
-        if self._coded is None or self._coded[0] != cells:
-            codes = [self._cell_codes.setdefault(c, len(self._cell_codes)) for c in cells]
-            self._coded = (cells, np.array(codes, dtype=np.int64))
-        return self._coded[1]
 
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
         columns = self._people.columns
@@ -545,20 +536,30 @@ _INCIDENCE[np.arange(_BONES), _BONE_PARENT] = 1.0
 _INCIDENCE[np.arange(_BONES), _BONE_CHILD] = -1.0
 # Child less parent: each bone's vector.
 _BONE_VECTORS = -_INCIDENCE
+_ABS_INCIDENCE_T = np.abs(_INCIDENCE).T
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
     """Move the ends of every bone towards its profile length, half each, a few rounds at once.
 
     pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
-    known = np.isfinite(pose).all(axis=-1, keepdims=True)
+    n_people = pose.shape[0]
+    # Joint-major (joints, people * 3): each round is two plain matrix products for everyone at once.
+    joints = np.ascontiguousarray(pose.transpose(1, 0, 2)).reshape(N_JOINTS, 3 * n_people)
+    known = np.isfinite(joints)
     # Unknown joints as zeros, so that the matrix products below do not spread NaN to other bones.
-    out = np.where(known, pose, 0.0)
-    valid = (known[:, _BONE_CHILD, 0] & known[:, _BONE_PARENT, 0]) & np.isfinite(lengths)
-    counts = np.maximum(valid.astype(float) @ np.abs(_INCIDENCE), 1.0)[..., None]
+    out = np.where(known, joints, 0.0)
+    known_joint = known[:, ::3]
+    valid = known_joint[_BONE_CHILD] & known_joint[_BONE_PARENT] & np.isfinite(lengths.T)
+    counts = np.maximum(_ABS_INCIDENCE_T @ valid, 1.0)
+    per_axis = np.repeat(counts, 3, axis=1)
+    target = np.where(valid, lengths.T, 0.0)
     for _ in range(iterations):
         bone = _BONE_VECTORS @ out
-        length = np.sqrt(np.einsum("pbk,pbk->pb", bone, bone))
-        stretch = np.where(valid & (length > 1e-6), 0.5 * (length - lengths) / np.maximum(length, 1e-6), 0.0)
-        out = out + (_INCIDENCE.T @ (bone * stretch[..., None])) / counts
-    return np.where(known, out, np.nan)
+        by_person = bone.reshape(_BONES, n_people, 3)
+        length = np.sqrt(np.einsum("bpk,bpk->bp", by_person, by_person))
+        stretch = np.where(valid & (length > 1e-6), 0.5 * (length - target) / np.maximum(length, 1e-6), 0.0)
+        by_person *= stretch[..., None]
+        out += (_INCIDENCE.T @ bone) / per_axis
+    out = np.where(known, out, np.nan)
+    return out.reshape(N_JOINTS, n_people, 3).transpose(1, 0, 2)

@@ -22,7 +22,7 @@ from scipy.spatial.distance import cdist
 
 from .joints import joint_index
 from .pose import Sightings
-from .table import KeyedTable, pair_keys
+from .table import CellCodes, KeyedTable, pair_keys
 
 __all__ = ["Assignment", "IdentityParams", "IdentityTracker", "body_centres"]
 
@@ -89,7 +89,7 @@ class IdentityTracker:
     params: IdentityParams = field(default_factory=IdentityParams)
     _people: KeyedTable = field(default_factory=_people_table)
     _pairing: KeyedTable = field(default_factory=_pairing_table)
-    _cell_codes: dict[str, int] = field(default_factory=dict)
+    _codes: CellCodes = field(default_factory=CellCodes)
     _next_id: int = 1
 
     def assign(self, sightings: Sightings, now: float) -> Assignment:
@@ -97,22 +97,19 @@ class IdentityTracker:
         out of the merge), and the people out of sight for less than ``lost_after_s``."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
-        codes = np.array([self._cell_codes.setdefault(c, len(self._cell_codes)) for c in sightings.cells],
-                         dtype=np.int64)
-        pairs = pair_keys(codes[sightings.view], sightings.user_ids)
-        paired = self._pairing.find(pairs)
-        before = np.full(paired.shape, -1, dtype=np.int64)
-        before[paired >= 0] = self._pairing.columns["person"][paired[paired >= 0]]
+        # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
+        paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
+        before = self._pairing.columns["person"][paired]
         rows = self._match(sightings.view, sightings.n_views, before, centres, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
-        if (paired < 0).any():
-            paired = self._pairing.rows(pairs)
         self._pairing.columns["person"][paired] = ids
         # Only this merge's pairings count next time: a user who was not seen here is no longer tracked.
-        current = np.zeros(len(self._pairing), dtype=bool)
-        current[paired] = True
-        self._pairing.keep(current)
+        # (A merge's pairs are distinct: a cell's user ids are.)
+        if len(self._pairing) > paired.size:
+            current = np.zeros(len(self._pairing), dtype=bool)
+            current[paired] = True
+            self._pairing.keep(current)
         self._update(rows, centres, now)
         people = self._people.columns
         confirmed = people["hits"] >= self.params.confirm_after

@@ -11,12 +11,28 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["KeyedTable", "pair_keys"]
+__all__ = ["CellCodes", "KeyedTable", "pair_keys"]
 
 
 def pair_keys(codes: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """One int64 key per (small code, 32-bit id) pair, e.g. (cell number, the cell's user id)."""
     return (np.asarray(codes, dtype=np.int64) << 32) | (np.asarray(ids, dtype=np.int64) & 0xFFFFFFFF)
+
+
+class CellCodes:
+    """A small int64 code per cell name, the same from merge to merge (for :func:`pair_keys`)."""
+
+    def __init__(self) -> None:
+        self._codes: dict[str, int] = {}
+        # The last merge's cells and their codes: the same cells mostly merge round after round.
+        self._last: tuple[tuple[str, ...], np.ndarray] | None = None
+
+    def __call__(self, cells: tuple[str, ...]) -> np.ndarray:
+        """(len(cells),) int64 the code of each cell."""
+        if self._last is None or self._last[0] != cells:
+            codes = [self._codes.setdefault(c, len(self._codes)) for c in cells]
+            self._last = (cells, np.array(codes, dtype=np.int64))
+        return self._last[1]
 
 
 class KeyedTable:
@@ -28,29 +44,35 @@ class KeyedTable:
         self.columns: dict[str, np.ndarray] = {
             name: np.zeros((0, *value.shape), dtype=value.dtype) for name, value in self._defaults.items()
         }
-        # The keys rows() was last asked for and their rows, while no row has moved: a merge mostly asks
-        # for the same keys as the one before.
+        # The keys find() and rows() were last asked for and their answers, while no row has moved: a merge
+        # mostly asks for the same keys as the one before.
+        self._found: tuple[np.ndarray, np.ndarray] | None = None
         self._asked: tuple[np.ndarray, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return int(self.keys.size)
 
     def find(self, keys: np.ndarray) -> np.ndarray:
-        """The row of each key, -1 where the table has none."""
+        """The row of each key (read-only), -1 where the table has none."""
         keys = np.asarray(keys, dtype=np.int64)
+        if _same(self._found, keys):
+            return self._found[1]  # type: ignore[index]
         if self.keys.size == 0:
-            return np.full(keys.shape, -1, dtype=np.intp)
-        # Clipped, a key past the last one lands on the last row, which is not it.
-        rows = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
-        return np.where(self.keys[rows] == keys, rows, -1)
+            rows = np.full(keys.shape, -1, dtype=np.intp)
+        else:
+            # Clipped, a key past the last one lands on the last row, which is not it.
+            rows = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+            rows = np.where(self.keys[rows] == keys, rows, -1)
+        rows.setflags(write=False)
+        self._found = (keys.copy(), rows)
+        return rows
 
     def rows(self, keys: np.ndarray) -> np.ndarray:
         """The row of each key (read-only), adding rows with the default values for keys not yet in the
         table."""
         keys = np.asarray(keys, dtype=np.int64)
-        asked = self._asked
-        if asked is not None and asked[0].shape == keys.shape and (asked[0] == keys).all():
-            return asked[1]
+        if _same(self._asked, keys):
+            return self._asked[1]  # type: ignore[index]
         rows = self.find(keys)
         missing = rows < 0
         if missing.any():
@@ -64,12 +86,12 @@ class KeyedTable:
         """Drop the rows where ``mask`` is False."""
         if mask.all():
             return
-        self._asked = None
+        self._found = self._asked = None
         self.keys = self.keys[mask]
         self.columns = {name: column[mask] for name, column in self.columns.items()}
 
     def _insert(self, new_keys: np.ndarray) -> None:
-        self._asked = None
+        self._found = self._asked = None
         keys = np.concatenate((self.keys, new_keys))
         order = np.argsort(keys, kind="stable")
         self.keys = keys[order]
@@ -77,3 +99,7 @@ class KeyedTable:
             default = self._defaults[name]
             fresh = np.broadcast_to(default, (new_keys.size, *default.shape))
             self.columns[name] = np.concatenate((column, fresh))[order]
+
+
+def _same(asked: tuple[np.ndarray, np.ndarray] | None, keys: np.ndarray) -> bool:
+    return asked is not None and asked[0].shape == keys.shape and bool((asked[0] == keys).all())

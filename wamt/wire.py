@@ -145,21 +145,22 @@ def _decode_name(raw: bytes) -> str:
 
 
 def _frame(name: str, timestamp: float, sequence: int, users: np.ndarray) -> Frame:
-    for field in ("position_confidence", "rotation_confidence"):
-        if users[field].size and users[field].max() > CONFIDENCE_STEPS:
-            raise FrameError(f"wire: {field} above 1 ({users[field].max()} of {CONFIDENCE_STEPS:.0f} steps)")
-    positions = _int24_values(users["position"]) * POSITION_STEP_M
-    try:
-        return Frame.from_arrays(
-            cell=name,
-            timestamp=timestamp,
-            sequence=sequence,
-            user_ids=users["id"].astype(np.int64),
-            positions=positions,
-            rotations=users["rotation"] / ROTATION_SCALE,
-            position_confidence=users["position_confidence"] / CONFIDENCE_STEPS,
-            rotation_confidence=users["rotation_confidence"] / CONFIDENCE_STEPS,
-            weights=users["weight"] / WEIGHT_STEPS,
-        )
-    except FrameError as err:
-        raise FrameError(f"wire: {err}") from err
+    # Decoded integers are finite and in range by construction: what is left to check is what the format
+    # does not rule out (Frame.from_arrays would check it all again, several times slower per message).
+    pconf_steps, rconf_steps = users["position_confidence"], users["rotation_confidence"]
+    for field, steps in (("position_confidence", pconf_steps), ("rotation_confidence", rconf_steps)):
+        if steps.size and steps.max() > CONFIDENCE_STEPS:
+            raise FrameError(f"wire: {field} above 1 ({steps.max()} of {CONFIDENCE_STEPS:.0f} steps)")
+    ids = users["id"].astype(np.int64)
+    if ids.size > 1 and np.unique(ids).size != ids.size:
+        raise FrameError(f"wire: {name}: user_ids must be unique, got {ids.tolist()}")
+    tracked, turned = pconf_steps > 0, rconf_steps > 0
+    positions = np.where(tracked[..., None], _int24_values(users["position"]) * POSITION_STEP_M, np.nan)
+    rotations = users["rotation"] / ROTATION_SCALE
+    norms = np.sqrt(np.einsum("ujk,ujk->uj", rotations, rotations))[..., None]
+    # int16 components carry a unit quaternion to within 3e-5 of unit length.
+    if not (np.abs(norms[turned] - 1.0) < 1e-3).all():
+        raise FrameError(f"wire: {name}: a tracked joint has a rotation that is not a unit quaternion")
+    rotations = np.where(turned[..., None], rotations / np.where(norms > 0, norms, 1.0), np.nan)
+    return Frame(name, timestamp, sequence, ids, positions, rotations, pconf_steps / CONFIDENCE_STEPS,
+                 rconf_steps / CONFIDENCE_STEPS, users["weight"] / WEIGHT_STEPS)
