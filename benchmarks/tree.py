@@ -3,8 +3,11 @@
 Run: ``python benchmarks/tree.py [--seconds 10]``. Latency: 16 cells at 60 Hz on 4 leaf nodes under
 2 middle nodes under the root, one process per node, linked over loopback TCP; a cell's frame
 carries its read time, and the root's sink measures how long after the newest contributing cell
-frame each merged frame with news reaches it. Load: the root's cost per merge round (decode every child's
-message, submit, merge) for cells x people, on one core, giving the highest rate it sustains.
+frame each merged frame with news reaches it. Measured side by side, the floor: the same processes
+and links with nodes that pass each frame on at once instead of merging, which is what the machine,
+the links and the wire format cost before any merge. Load: the root's cost per merge round (decode
+every child's message, submit, merge) for cells x people, on one core, giving the highest rate it
+sustains.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import asyncio
 import multiprocessing as mp
 import socket
 import time
+from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import zmq.asyncio
@@ -93,13 +98,51 @@ def run_node(name: str, cells: list[str], children: list[str], listen: int | Non
     asyncio.run(main())
 
 
+def run_relay(name: str, cells: list[str], children: list[str], listen: int | None, parent: int | None,
+              seconds: float, results: mp.Queue | None) -> None:
+    """A node of the floor tree: the same links as :func:`run_node`, but each frame, its own cells'
+    newest or a child's, goes on as it comes, unmerged."""
+    async def main() -> None:
+        context = zmq.asyncio.Context()
+        latencies: list[float] = []
+        uplink = Uplink(context, name, ("127.0.0.1", parent), None) if parent is not None else None
+        sink = FirstArrival(latencies)
+
+        def submit(frame: Frame) -> None:
+            if uplink is None:
+                sink(frame)
+            else:
+                uplink.send(replace(frame, cell=name))
+
+        tasks = [asyncio.ensure_future(uplink.run(lambda _: None))] if uplink else []
+        if listen is not None:
+            downlink = Downlink(context, name, ("127.0.0.1", listen), tuple(children), None)
+            downlink.open()
+            tasks.append(asyncio.ensure_future(downlink.stream(submit)))
+        sources = [SyntheticCell(c) for c in cells]
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        for tick in range(int(seconds * RATE_HZ)):
+            await asyncio.sleep(max(0.0, start + tick / RATE_HZ - loop.time()))
+            if sources:
+                submit([cell.read(0.0) for cell in sources][-1])
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        if results is not None:
+            results.put(latencies)
+
+    asyncio.run(main())
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
-def latency(seconds: float) -> np.ndarray:
+def latency(seconds: float, node: Callable[..., None] = run_node) -> np.ndarray:
+    """Latencies (s) at the root of the three-level tree whose processes run ``node``."""
     results: mp.Queue = mp.Queue()
     root_port, mid_ports = free_port(), [free_port(), free_port()]
     mids = ["mid0", "mid1"]
@@ -109,7 +152,7 @@ def latency(seconds: float) -> np.ndarray:
         specs.append((mid, [], leaves, mid_ports[m], root_port, seconds + 1.5, None))
         for leaf in leaves:
             specs.append((leaf, [f"{leaf}c{i}" for i in range(4)], [], None, mid_ports[m], seconds + 1, None))
-    procs = [mp.Process(target=run_node, args=spec) for spec in specs]
+    procs = [mp.Process(target=node, args=spec) for spec in specs]
     for p in procs:
         p.start()
     values = np.array(results.get(timeout=seconds + 60))
@@ -141,9 +184,10 @@ def main() -> None:
     one = len(encode_frame(person_frame("hall", 0.0, 1)))
     print(f"bytes per person-pose: {USER_BYTES} (a one-person message from cell 'hall': {one}, "
           f"header {HEADER_BYTES} + name)")
-    ms = latency(args.seconds) * 1000
-    print(f"latency cell -> root output, 3 levels, 16 cells, 60 Hz: n={ms.size} "
-          f"p50={np.percentile(ms, 50):.2f} ms p99={np.percentile(ms, 99):.2f} ms max={ms.max():.2f} ms")
+    for what, node in (("merging", run_node), ("floor, unmerged", run_relay)):
+        ms = latency(args.seconds, node) * 1000
+        print(f"latency cell -> root output, 3 levels, 16 cells, 60 Hz, {what}: n={ms.size} "
+              f"p50={np.percentile(ms, 50):.2f} ms p99={np.percentile(ms, 99):.2f} ms max={ms.max():.2f} ms")
     for cells, people in ((16, 1), (16, 4), (32, 4), (64, 4)):
         round_s = root_round_s(cells, people)
         hz = 1.0 / round_s

@@ -156,15 +156,19 @@ class Sightings:
         """The users of ``frames``, in that order."""
         # Stacking the "nobody seen" frame keeps the joint axes even when there are no frames at all.
         stacked = list(frames) or [Frame.empty("", 0.0, 0)]
+        ids, positions, rotations, pconf, rconf, weights = zip(*[
+            (f.user_ids, f.positions, f.rotations, f.position_confidence, f.rotation_confidence, f.weights)
+            for f in stacked
+        ])
         return cls(
             cells=tuple(f.cell for f in frames),
-            view=np.repeat(np.arange(len(frames), dtype=np.int64), [f.n_users for f in frames]),
-            user_ids=np.concatenate([f.user_ids for f in stacked]),
-            positions=np.concatenate([f.positions for f in stacked]),
-            rotations=np.concatenate([f.rotations for f in stacked]),
-            position_confidence=np.concatenate([f.position_confidence for f in stacked]),
-            rotation_confidence=np.concatenate([f.rotation_confidence for f in stacked]),
-            weights=np.concatenate([f.weights for f in stacked]),
+            view=np.repeat(np.arange(len(frames), dtype=np.int64), [len(i) for i in ids[:len(frames)]]),
+            user_ids=np.concatenate(ids),
+            positions=np.concatenate(positions),
+            rotations=np.concatenate(rotations),
+            position_confidence=np.concatenate(pconf),
+            rotation_confidence=np.concatenate(rconf),
+            weights=np.concatenate(weights),
             timestamps=np.array([f.timestamp for f in frames], dtype=np.float64),
         )
 
