@@ -449,13 +449,16 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray,
     if not quality:
         return np.where(seen, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
     offset = pos - views.sensor_positions.T[:, None, :, None]
-    depth = _norm(offset)
+    depth_squared = _dot(offset, offset)
     cos_axis = _dot(offset, views.sensor_axes.T[:, None, :, None])
-    cos_axis /= np.maximum(depth, 1e-6)
-    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * np.square(depth, out=depth)
-    # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse.
+    cos_axis /= np.maximum(np.sqrt(depth_squared), 1e-6)
+    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * depth_squared
+    # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse:
+    # the noise grows by 1 + 2 (1 - cos), cos clipped to [0, 1].
     np.minimum(np.maximum(cos_axis, 0.0, out=cos_axis), 1.0, out=cos_axis)
-    sigma *= 1.0 + 2.0 * (1.0 - cos_axis)
+    cos_axis *= -2.0
+    cos_axis += 3.0
+    sigma *= cos_axis
     sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
     sigma *= np.where(conf < 1.0, _INFERRED_NOISE_FACTOR, 1.0)
     variance = np.square(sigma, out=sigma)
@@ -507,17 +510,18 @@ def _mean_rotations(
     if n_views == 0:
         return np.full((n_people, n_joints, 4), np.nan), np.zeros((n_people, n_joints))
     usable = keep & (conf > 0)
-    q = np.where(usable, _by_axis(rot), 0.0)
+    q = _by_axis(rot)
+    np.copyto(q, 0.0, where=~usable)
     total = _aligned_sum(q, np.where(usable, weights, 0.0))
     if not np.isfinite(total).all():
         # A rotation missing where its confidence says it is there: left out.
         usable &= np.isfinite(q).all(axis=0)
-        q = np.where(usable, q, 0.0)
+        np.copyto(q, 0.0, where=~usable)
         total = _aligned_sum(q, np.where(usable, weights, 0.0))
     norm = _norm(total)
-    mean = np.full((4, n_people, n_joints), np.nan)
-    np.divide(total, norm, out=mean, where=norm > 1e-9)
-    return _by_point(mean), np.where(usable, conf, 0.0).max(axis=1)
+    np.divide(total, norm, out=total, where=norm > 1e-9)
+    total[:, norm <= 1e-9] = np.nan
+    return _by_point(total), np.where(usable, conf, 0.0).max(axis=1)
 
 
 def _aligned_sum(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
