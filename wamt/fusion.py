@@ -101,8 +101,9 @@ _PERSON_DEFAULTS = {
 # Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
 _VIEW_DEFAULTS = {
     "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
-    # The limbs as the cell labelled them last time, (axes, limbs) world metres: to see the labels jump.
-    "limbs": np.full((3, _LIMBS.size), math.nan),
+    # The limbs as the cell labelled them last time, (axes, limbs) world metres, and their noise variance
+    # relative to a seen joint's: to see the labels jump.
+    "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
 }
 # What a merge reads of each person's state.
 _TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covariance")
@@ -111,12 +112,10 @@ _TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covar
 _SCORE_MEMORY = 0.3
 _STEADY_MEMORY = 0.9
 _JUMP_SCORE = 0.5
-# Labels jump (or stay) when the limbs lie at least _JUMP_MIN_M (mean, m) closer to last time's with
-# left and right exchanged (as labelled), and at most _JUMP_RATIO of the other distance.
-_JUMP_MIN_M = 0.08
-_JUMP_RATIO = 0.55
+# Labels jump (or stay) when the limbs' squared distances to last time's, each over its expected noise,
+# sum to at most _JUMP_RATIO of the other labelling's with left and right exchanged (as labelled).
+_JUMP_RATIO = 0.8
 _JUMP_MIN_JOINTS = 6
-_STEADY_MAX_M = 0.12
 _SETTLE_MERGES = 5
 
 
@@ -234,16 +233,21 @@ class WamtFusion:
         # Joints of the seen (person, view) pairs as (3, joints, pairs): the pairs last, for long inner loops.
         # The limbs are (3, as labelled or exchanged, limbs, pairs), and measured from the predicted pose's.
         flat, at = pos.reshape(3, -1), pair * n_joints
-        limbs = np.take(flat, _LIMBS_BOTH_WAYS[:, None] + at, axis=1).reshape(3, 2, _LIMBS.size, at.size)
+        both_ways = _LIMBS_BOTH_WAYS[:, None] + at
+        limbs = np.take(flat, both_ways, axis=1).reshape(3, 2, _LIMBS.size, at.size)
         expected = np.take(predicted.reshape(3, -1), _LIMBS[:, None] + person * n_joints, axis=1)
         sides = np.take(flat, _SIDES[:, None] + at, axis=1)
+        # The limbs' noise variance, as labelled and exchanged, relative to a seen joint's at that depth.
+        noise = np.where(np.take(views.position_confidence, both_ways) < 1.0, _INFERRED_NOISE_FACTOR**2, 1.0)
+        noise = noise.reshape(2, _LIMBS.size, at.size)
         seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]))
         was, merges = c["mirrored"][rows], c["merges"][rows]
         # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
         last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
-        jumped, steady = _label_continuity(_distance(limbs, last[:, None]))
+        squared = _squared_distance(limbs, last[:, None])
+        jumped, steady = _label_continuity(squared, noise + c["limb_noise"][rows].T)
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
         memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
         score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
@@ -253,6 +257,7 @@ class WamtFusion:
             score = np.where(jumped, np.where(mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
         c["score"][rows], c["mirrored"][rows], c["last_s"][rows] = score, mirrored, now
         c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
+        c["limb_noise"][rows] = noise[0].T
         return person[mirrored], view[mirrored]
 
     def _codes(self, cells: tuple[str, ...]) -> np.ndarray:
@@ -305,18 +310,19 @@ class WamtFusion:
             self._samples = [(logged_ids[kept], logged[kept])]
 
 
-def _label_continuity(distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _label_continuity(squared: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n,) whether views' limbs match their previous labelling far better with left and right exchanged
-    (jumped), or far better as labelled (steady); neither when unclear. distance: (2, limbs, n) metres
-    from the previous labelling, as labelled and exchanged."""
-    both = np.isfinite(distance).all(axis=0)
+    (jumped), or far better as labelled (steady); neither when unclear. squared: (2, limbs, n) squared
+    metres from the previous labelling, as labelled and exchanged; noise: (2, limbs, n) the variance of
+    each difference, relative to the sensor's noise at that depth (which cancels in the comparison)."""
+    both = np.isfinite(squared).all(axis=0)
     count = both.sum(axis=0)
-    as_is, swapped = np.where(both, distance, 0.0).sum(axis=1) / np.maximum(count, 1)
+    # Near a sensor's range limit inferred joints are noise mostly: weighed by their noise, the seen
+    # joints tell a jump from noise even there.
+    as_is, swapped = np.where(both, squared / noise, 0.0).sum(axis=1)
     enough = count >= _JUMP_MIN_JOINTS
-    jumped = enough & (as_is - swapped >= _JUMP_MIN_M) & (swapped <= _JUMP_RATIO * as_is)
-    # Steady also needs the limbs close to last time: far from the sensor, noise hides a jump.
-    steady = enough & (swapped - as_is >= _JUMP_MIN_M) & (as_is <= _JUMP_RATIO * swapped)
-    steady &= as_is <= _STEADY_MAX_M
+    jumped = enough & (swapped < _JUMP_RATIO * as_is)
+    steady = enough & (as_is < _JUMP_RATIO * swapped)
     return jumped, steady
 
 
@@ -407,10 +413,16 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance between component-major points a and b (3, ...), summed as :func:`_dot` sums."""
+    total = _squared_distance(a, b)
+    return np.sqrt(total, out=total)
+
+
+def _squared_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared distance between component-major points a and b (3, ...)."""
     total = np.square(a[0] - b[0])
     total += np.square(a[2] - b[2])
     total += np.square(a[1] - b[1])
-    return np.sqrt(total, out=total)
+    return total
 
 
 def _mean_known(distance: np.ndarray) -> np.ndarray:
