@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial.distance import cdist
 
 from .joints import joint_index
 from .pose import Sightings
@@ -51,8 +50,8 @@ def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.n
     total = np.where(core_ok[..., None], positions[:, _CORE], 0.0).sum(axis=1)
     count = core_ok.sum(axis=1)
     # Users without a core joint are rare: summing all joints of everyone would cost several times more.
-    bare = np.flatnonzero(count == 0)
-    if bare.size:
+    if count.size and count.min() == 0:
+        bare = np.flatnonzero(count == 0)
         all_ok = position_confidence[bare] > 0
         total[bare] = np.where(all_ok[..., None], positions[bare], 0.0).sum(axis=1)
         count[bare] = all_ok.sum(axis=1)
@@ -131,7 +130,7 @@ class IdentityTracker:
         # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
         horizon = np.minimum(np.maximum(unseen, 0.0), self.params.lost_after_s)
         predicted = people["centre"] + people["velocity"] * horizon[:, None]
-        cost = cdist(centres, predicted)
+        cost = np.sqrt(np.square(centres[:, None, :] - predicted[None, :, :]).sum(axis=-1))
         # The person paired before may have been forgotten since.
         kept = self._people.find(before)
         paired = np.flatnonzero(kept >= 0)
@@ -145,6 +144,8 @@ class IdentityTracker:
         # the optimal assignment; only a view where two users want the same person needs solving.
         matched = rows >= 0
         claims = np.bincount(view[matched] * n_people + rows[matched], minlength=n_views * n_people)
+        if claims.max(initial=0) <= 1:
+            return rows
         for v in set((np.flatnonzero(claims > 1) // n_people).tolist()):
             mine = np.flatnonzero(view == v)
             users_of_v, chosen = linear_sum_assignment(cost[mine])
