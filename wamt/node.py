@@ -50,6 +50,7 @@ class NodeStats:
 class _Latest:
     frame: Frame
     received: float
+    tracking: bool  # the frame has users
 
 
 @dataclass
@@ -83,10 +84,10 @@ class Node:
             self.stats.rejected += 1
             raise FrameError(f"node {self.name}: frame from unknown cell {frame.cell!r}")
         world = transform_frame(frame, self.world_from_cell[frame.cell])
-        self._latest[frame.cell] = _Latest(world, now)
+        self._latest[frame.cell] = _Latest(world, now, world.user_ids.shape[0] > 0)
         if self._started is None:
             self._started = now
-        if self._waiting(now) <= self._delivered():
+        if self._all_delivered(now):
             return self._merge(now)
         return None
 
@@ -131,23 +132,25 @@ class Node:
         horizon = now - VALID_PERIODS * self.period_s
         return [c for c, latest in self._latest.items() if latest.received >= horizon]
 
-    def _delivered(self) -> set[str]:
-        # Strictly after: a frame that arrives at the very instant of a merge, after it, belongs to the
-        # next round, so cells read together stay in the same round.
-        return {c for c, latest in self._latest.items() if latest.received > self._last_merge}
-
-    def _waiting(self, now: float) -> set[str]:
-        alive = self.alive_cells(now)
-        tracking = {c for c in alive if not self._latest[c].frame.is_empty}
-        # Right after start-up, wait for cells that have not spoken yet rather than merge without them.
-        if self._started is not None and now < self._started + VALID_PERIODS * self.period_s:
-            tracking |= self.world_from_cell.keys() - self._latest.keys()
-        return tracking or set(alive)
+    def _all_delivered(self, now: float) -> bool:
+        """Whether every valid cell that tracks someone (every valid cell, if none does) has delivered since
+        the last merge; right after start-up, cells that have not spoken yet are waited for as well."""
+        # A cell counts as delivered strictly after the last merge: a frame that arrives at the very instant
+        # of a merge, after it, belongs to the next round, so cells read together stay in the same round.
+        started = now if self._started is None else self._started
+        unheard = not self.world_from_cell.keys() <= self._latest.keys()
+        if unheard and now < started + VALID_PERIODS * self.period_s:
+            return False
+        horizon, merged = now - VALID_PERIODS * self.period_s, self._last_merge
+        alive = [latest for latest in self._latest.values() if latest.received >= horizon]
+        tracking = [latest for latest in alive if latest.tracking] or alive
+        return all(latest.received > merged for latest in tracking)
 
     def _merge(self, now: float) -> Frame:
         started = time.perf_counter()
-        frames = [self._latest[c].frame for c in self.alive_cells(now)]
-        frames = [f for f in frames if not f.is_empty]
+        horizon = now - VALID_PERIODS * self.period_s
+        frames = [latest.frame for latest in self._latest.values()
+                  if latest.tracking and latest.received >= horizon]
         merged = self._merge_frames(frames, now)
         self._last_merge = now
         self._sequence += 1
