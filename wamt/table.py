@@ -55,8 +55,9 @@ class KeyedTable:
     def find(self, keys: np.ndarray) -> np.ndarray:
         """The row of each key (read-only), -1 where the table has none."""
         keys = np.asarray(keys, dtype=np.int64)
-        if _same(self._found, keys):
-            return self._found[1]  # type: ignore[index]
+        cached = _remembered(self._found, keys)
+        if cached is not None:
+            return cached
         if self.keys.size == 0:
             rows = np.full(keys.shape, -1, dtype=np.intp)
         else:
@@ -71,8 +72,9 @@ class KeyedTable:
         """The row of each key (read-only), adding rows with the default values for keys not yet in the
         table."""
         keys = np.asarray(keys, dtype=np.int64)
-        if _same(self._asked, keys):
-            return self._asked[1]  # type: ignore[index]
+        cached = _remembered(self._asked, keys)
+        if cached is not None:
+            return cached
         rows = self.find(keys)
         missing = rows < 0
         if missing.any():
@@ -101,5 +103,8 @@ class KeyedTable:
             self.columns[name] = np.concatenate((column, fresh))[order]
 
 
-def _same(asked: tuple[np.ndarray, np.ndarray] | None, keys: np.ndarray) -> bool:
-    return asked is not None and asked[0].shape == keys.shape and bool((asked[0] == keys).all())
+def _remembered(asked: tuple[np.ndarray, np.ndarray] | None, keys: np.ndarray) -> np.ndarray | None:
+    """The rows answered last time, if ``keys`` are the keys asked for then."""
+    if asked is not None and asked[0].shape == keys.shape and (asked[0] == keys).all():
+        return asked[1]
+    return None
