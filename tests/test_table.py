@@ -1,10 +1,10 @@
-"""Keyed tables: rows found, added with defaults, kept sorted and dropped."""
+"""Keyed tables: rows found, added with defaults, kept sorted and dropped; cell codes."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from wamt.table import KeyedTable, pair_keys
+from wamt.table import CellCodes, KeyedTable, pair_keys
 
 
 def test_rows_are_added_with_defaults_and_found_again_in_key_order():
@@ -32,3 +32,24 @@ def test_pair_keys_tell_cells_and_users_apart():
     keys = pair_keys(np.array([0, 0, 1, 1]), np.array([1, 2, 1, 2]))
     assert len(set(keys.tolist())) == 4
     assert pair_keys(np.array([3]), np.array([-1]))[0] != pair_keys(np.array([2]), np.array([-1]))[0]
+
+
+def test_a_repeated_question_is_answered_again_after_rows_move():
+    table = KeyedTable({"seen": 0.0})
+    table.rows(np.array([5, 7]))
+    asked = np.array([7, 6])
+    assert table.find(asked).tolist() == [1, -1]
+    assert table.find(asked).tolist() == [1, -1]
+    # Adding 6 moves 7 down a row; dropping 5 moves both up: the remembered answers must not outlive that.
+    assert table.rows(np.array([6])).tolist() == [1]
+    assert table.find(asked).tolist() == [2, 1]
+    table.keep(table.keys != 5)
+    assert table.find(asked).tolist() == [1, 0] and table.rows(asked).tolist() == [1, 0]
+    assert not table.find(asked).flags.writeable
+
+
+def test_cell_codes_stay_the_same_whatever_cells_merge_together():
+    codes = CellCodes()
+    first = codes(("a", "b")).tolist()
+    assert codes(("b", "c")).tolist() == [first[1], 2]
+    assert codes(("c", "a")).tolist() == [2, first[0]]
