@@ -76,6 +76,19 @@ def test_deadline_merges_without_the_late_cell():
     assert merged is not None and merged.n_users == 1
 
 
+def test_a_cell_that_delivers_again_before_the_others_merges_the_overdue_round():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
+    n.submit(frame("b", 0.4 * PERIOD, (0, 1, 2)), 0.4 * PERIOD)
+    assert n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD) is None
+    # b is late: a's next frame comes before the deadline (1.9 periods), and goes out at once.
+    merged = n.submit(frame("a", 2 * PERIOD, (0.1, 1, 2)), 2 * PERIOD)
+    assert merged is not None and merged.timestamp == 2 * PERIOD
+    # b's late frame then opens the next round, which waits for a again.
+    assert n.submit(frame("b", 2.1 * PERIOD, (0.1, 1, 2)), 2.1 * PERIOD) is None
+    assert n.submit(frame("a", 3 * PERIOD, (0.1, 1, 2)), 3 * PERIOD) is not None
+
+
 def test_data_older_than_two_periods_is_invalid():
     n = node("a", "b")
     n.submit(frame("b", 0.0, (5, 1, 2)), 0.0)

@@ -79,15 +79,19 @@ class Node:
         return 1.0 / self.rate_hz
 
     def submit(self, frame: Frame, now: float) -> Frame | None:
-        """Take a cell's frame; return the merged frame if every tracking cell has now delivered."""
+        """Take a cell's frame; return the merged frame if every tracking cell has now delivered, or if this
+        cell delivers again before the others: then a period has passed, and a late cell (a stalled link,
+        a slow child) must not hold back everyone else's newest data until the deadline."""
         if frame.cell not in self.world_from_cell:
             self.stats.rejected += 1
             raise FrameError(f"node {self.name}: frame from unknown cell {frame.cell!r}")
         world = transform_frame(frame, self.world_from_cell[frame.cell])
+        previous = self._latest.get(frame.cell)
+        overdue = previous is not None and previous.received > self._last_merge
         self._latest[frame.cell] = _Latest(world, now, world.user_ids.shape[0] > 0)
         if self._started is None:
             self._started = now
-        if self._all_delivered(now):
+        if overdue or self._all_delivered(now):
             return self._merge(now)
         return None
 
