@@ -101,9 +101,9 @@ _PERSON_DEFAULTS = {
 # Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
 _VIEW_DEFAULTS = {
     "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
-    # The limbs as the cell labelled them last time, (axes, limbs) world metres, then their noise variance
-    # relative to a seen joint's, (1, limbs): to see the labels jump.
-    "limbs": np.concatenate((np.full((3, _LIMBS.size), math.nan), np.ones((1, _LIMBS.size)))),
+    # The limbs as the cell labelled them last time, (axes, limbs) world metres, and their noise variance
+    # relative to a seen joint's: to see the labels jump.
+    "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
 }
 # What a merge reads of each person's state.
 _TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covariance")
@@ -238,16 +238,14 @@ class WamtFusion:
         # The limbs' noise variance, as labelled and exchanged, relative to a seen joint's at that depth.
         noise = np.where(np.take(views.position_confidence, both_ways) < 1.0, _INFERRED_NOISE_FACTOR**2, 1.0)
         noise = noise.reshape(2, _LIMBS.size, at.size)
-        # The limbs' squared distances (2, as labelled or exchanged, limbs, pairs) from the predicted pose's
-        # and from last time's, at once.
-        last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
-        squared = _squared_distance(limbs[:, None], np.stack((expected, last[:3]), axis=1)[:, :, None])
-        seen = _mirror_evidence(sides, velocity[person], np.sqrt(squared[0]))
+        seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]))
         was, merges = c["mirrored"][rows], c["merges"][rows]
         # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
-        jumped, steady = _label_continuity(squared[1], noise + last[3])
+        last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
+        squared = _squared_distance(limbs, last[:, None])
+        jumped, steady = _label_continuity(squared, noise + c["limb_noise"][rows].T)
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
         memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
         score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
@@ -256,8 +254,8 @@ class WamtFusion:
         if jumped.any():
             score = np.where(jumped, np.where(mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
         c["score"][rows], c["mirrored"][rows], c["last_s"][rows] = score, mirrored, now
-        c["merges"][rows] = merges + 1
-        c["limbs"][rows] = np.concatenate((limbs[:, 0], noise[:1])).transpose(2, 0, 1)
+        c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
+        c["limb_noise"][rows] = noise[0].T
         return person[mirrored], view[mirrored]
 
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
@@ -404,8 +402,14 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return even
 
 
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance between component-major points a and b (3, ...), summed as :func:`_dot` sums."""
+    total = _squared_distance(a, b)
+    return np.sqrt(total, out=total)
+
+
 def _squared_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Squared distance between component-major points a and b (3, ...), summed as :func:`_dot` sums."""
+    """Squared distance between component-major points a and b (3, ...)."""
     total = np.square(a[0] - b[0])
     total += np.square(a[2] - b[2])
     total += np.square(a[1] - b[1])
@@ -488,10 +492,11 @@ def _consistent(
     if unknown.any():
         # Without a prediction, the views' mean is the best guess of where they should agree.
         reference = np.where(unknown, _weighted_mean(pos, inverse)[0], predicted)
-    # Squared, the gate (sigmas sqrt(3 (var + 5 cm^2)) from the reference) needs no square roots.
     gate = var + 0.05**2
-    gate *= 3.0 * sigmas**2
-    close = seen & (_squared_distance(pos, reference[:, :, None]) <= gate)
+    gate *= 3.0
+    gate = np.sqrt(gate, out=gate)
+    gate *= sigmas
+    close = seen & (_distance(pos, reference[:, :, None]) <= gate)
     agreed = close.any(axis=1, keepdims=True)
     return close if agreed.all() else close | (~agreed & seen)
 
