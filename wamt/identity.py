@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
 
 from .joints import joint_index
 from .pose import Sightings
@@ -130,7 +131,7 @@ class IdentityTracker:
         # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
         horizon = np.minimum(np.maximum(unseen, 0.0), self.params.lost_after_s)
         predicted = people["centre"] + people["velocity"] * horizon[:, None]
-        cost = np.sqrt(np.square(centres[:, None, :] - predicted[None, :, :]).sum(axis=-1))
+        cost = cdist(centres, predicted)
         # The person paired before may have been forgotten since.
         kept = self._people.find(before)
         paired = np.flatnonzero(kept >= 0)
