@@ -80,15 +80,17 @@ class Node:
 
     def submit(self, frame: Frame, now: float) -> Frame | None:
         """Take a cell's frame; return the merged frame if every tracking cell has now delivered, or if this
-        cell delivers again before the others: then a period has passed, and a late cell (a stalled link,
-        a slow child) must not hold back everyone else's newest data until the deadline."""
+        cell has people to report again before the others delivered: then a period has passed, and a late
+        cell (a stalled link, a slow child) must not hold its news back until the deadline."""
         if frame.cell not in self.world_from_cell:
             self.stats.rejected += 1
             raise FrameError(f"node {self.name}: frame from unknown cell {frame.cell!r}")
         world = transform_frame(frame, self.world_from_cell[frame.cell])
+        tracking = world.user_ids.shape[0] > 0
         previous = self._latest.get(frame.cell)
-        overdue = previous is not None and previous.received > self._last_merge
-        self._latest[frame.cell] = _Latest(world, now, world.user_ids.shape[0] > 0)
+        # Only news is urgent: a cell that sees nobody merging early would just age everyone else's data.
+        overdue = tracking and previous is not None and previous.received > self._last_merge
+        self._latest[frame.cell] = _Latest(world, now, tracking)
         if self._started is None:
             self._started = now
         if overdue or self._all_delivered(now):
