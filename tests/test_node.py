@@ -89,6 +89,16 @@ def test_a_cell_that_delivers_again_before_the_others_merges_the_overdue_round()
     assert n.submit(frame("a", 3 * PERIOD, (0.1, 1, 2)), 3 * PERIOD) is not None
 
 
+def test_a_cell_that_sees_nobody_does_not_close_a_round_early():
+    n = node("a", "b")
+    n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
+    n.submit(frame("b", 0.4 * PERIOD), 0.4 * PERIOD)
+    assert n.submit(frame("a", PERIOD, (0, 1, 2)), PERIOD) is not None
+    # b sees nobody: its frames bring no news, so they wait for a's next rather than age a's data.
+    assert n.submit(frame("b", 1.4 * PERIOD), 1.4 * PERIOD) is None
+    assert n.submit(frame("b", 1.9 * PERIOD), 1.9 * PERIOD) is None
+
+
 def test_data_older_than_two_periods_is_invalid():
     n = node("a", "b")
     n.submit(frame("b", 0.0, (5, 1, 2)), 0.0)
