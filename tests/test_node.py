@@ -99,6 +99,31 @@ def test_a_cell_that_sees_nobody_does_not_close_a_round_early():
     assert n.submit(frame("b", 1.9 * PERIOD), 1.9 * PERIOD) is None
 
 
+def test_a_person_whose_cell_falls_silent_is_predicted_while_one_whose_cell_sees_nobody_goes():
+    # Two child nodes (no sensor models): "a" sees one person, "b" another. Then "a" stalls (no frames at
+    # all) while "b" reports its person gone (empty frames).
+    n = Node("root", {"a": Transform.identity(), "b": Transform.identity()}, RATE, merge.strategy("wamt"),
+             identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    for k in range(10):
+        t = k * PERIOD
+        n.submit(frame("a", t, (0.03 * k, 1, 2)), t)
+        merged = n.submit(frame("b", t, (3, 1, 2)), t)
+    assert merged.n_users == 2
+    outputs = []
+    for k in range(10, 16):
+        t = k * PERIOD
+        outputs.append(n.submit(frame("b", t), t))
+    # a's person stays, predicted (low confidence) and moving on, while a is silent; b's person is gone.
+    late = outputs[-1]
+    assert late is not None and late.n_users == 1
+    assert late.position_confidence.max() == 0.25 and late.positions[0, 3, 0] > 0.03 * 9
+    # Once the prediction runs out (the strategy bridges 0.5 s), the person goes too.
+    for k in range(16, 40):
+        t = k * PERIOD
+        last = n.submit(frame("b", t), t)
+    assert last.n_users == 0
+
+
 def test_data_older_than_two_periods_is_invalid():
     n = node("a", "b")
     n.submit(frame("b", 0.0, (5, 1, 2)), 0.0)

@@ -22,6 +22,7 @@ from .identity import IdentityTracker
 from .merge import ProfilingStrategy, Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
+from .table import CellCodes, KeyedTable
 
 __all__ = ["Node", "NodeStats"]
 
@@ -70,6 +71,9 @@ class Node:
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
     _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
+    # The cells that last saw each person (key: global id), as bits 1 << (cell code % 64).
+    _last_seen_by: KeyedTable = field(default_factory=lambda: KeyedTable({"cells": np.int64(0)}))
+    _codes: CellCodes = field(default_factory=CellCodes)
     # Who was who in the last merge: person ids (P,), the views' cells, their user ids (P, V).
     _pairs: tuple[np.ndarray, tuple[str, ...], np.ndarray] = field(
         default_factory=lambda: (np.zeros(0, np.int64), (), np.zeros((0, 0), np.int64)))
@@ -157,7 +161,8 @@ class Node:
         horizon = now - VALID_PERIODS * self.period_s
         frames = [latest.frame for latest in self._latest.values()
                   if latest.tracking and latest.received >= horizon]
-        merged = self._merge_frames(frames, now)
+        silent = tuple(c for c, latest in self._latest.items() if latest.received < horizon)
+        merged = self._merge_frames(frames, silent, now)
         self._last_merge = now
         self._sequence += 1
         self.stats.merges += 1
@@ -165,18 +170,23 @@ class Node:
         self.stats.last_users = merged.n_users
         return merged
 
-    def _merge_frames(self, frames: list[Frame], now: float) -> Frame:
+    def _merge_frames(self, frames: list[Frame], silent: tuple[str, ...], now: float) -> Frame:
+        """Merge ``frames``; ``silent``: the cells whose latest frame is no longer valid."""
         sightings = Sightings.of_frames(frames)
         answer = self.identities.assign(sightings, now)
         ids = answer.ids
-        # A tracker drops people for a moment now and then (at the edge of its view, handing over): people
-        # not seen but predicted inside a sensor's view stay in the merge, and a strategy that can predict
-        # them (wamt bridges short gaps) keeps them in the output. Whoever walked out of every view goes.
-        people = np.union1d(ids[ids >= 0], answer.unseen[self._covered(answer.unseen_centres)])
+        # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
+        # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
+        # sensor's view, or last seen by a cell that has gone silent, stay in the merge, and a strategy that
+        # can predict them (wamt bridges short gaps) keeps them in the output. Whoever walked out of every
+        # view goes.
+        kept = self._covered(answer.unseen_centres) | self._silenced(answer.unseen, silent)
+        people = np.union1d(ids[ids >= 0], answer.unseen[kept])
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
         views = self._gather(sightings, ids, people, now)
         self._pairs = (people, views.view_cells, views.local_ids)
+        self._remember_cells(views, answer.unseen)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
         if not placed.any():
@@ -229,6 +239,26 @@ class Node:
             time=now,
         )
 
+    def _silenced(self, unseen: np.ndarray, silent: tuple[str, ...]) -> np.ndarray:
+        """(k,) whether each of the ``unseen`` people was last seen by one of the ``silent`` cells."""
+        if not silent or unseen.size == 0:
+            return np.zeros(unseen.size, dtype=bool)
+        silent_bits = np.bitwise_or.reduce(_cell_bits(self._codes(silent)))
+        rows = self._last_seen_by.find(unseen)
+        last = np.where(rows >= 0, self._last_seen_by.columns["cells"][rows], 0)
+        return (last & silent_bits) != 0
+
+    def _remember_cells(self, views: Views, unseen: np.ndarray) -> None:
+        """Note the cells that saw each person of this merge; forget people no longer tracked."""
+        table = self._last_seen_by
+        if len(table) > views.person_ids.size + unseen.size:
+            table.keep(np.isin(table.keys, views.person_ids) | np.isin(table.keys, unseen))
+        seeing = np.where(views.local_ids >= 0, _cell_bits(self._codes(views.view_cells)), 0)
+        cells = np.bitwise_or.reduce(seeing, axis=1) if seeing.shape[1] else np.zeros(seeing.shape[0], np.int64)
+        seen = cells != 0
+        rows = table.rows(views.person_ids[seen])  # first: adding rows replaces the columns
+        table.columns["cells"][rows] = cells[seen]
+
     def _covered(self, points: np.ndarray) -> np.ndarray:
         """(k,) whether world points (k, 3) lie in the view of a cell whose sensor model is known."""
         covered = np.zeros(points.shape[0], dtype=bool)
@@ -259,3 +289,9 @@ class Node:
             rows.setflags(write=False)
             self._sensor_sources, self._sensor_table = (transforms, models), rows
         return self._sensor_table
+
+
+def _cell_bits(codes: np.ndarray) -> np.ndarray:
+    """One bit per cell code; codes 64 apart share a bit, which at worst keeps someone predicted a while
+    longer."""
+    return np.left_shift(np.int64(1), codes % 64)
