@@ -108,6 +108,16 @@ def wait_for_tracking(received: Path, timeout_s: float) -> None:
     raise AssertionError("the root never sent a frame with the walker")
 
 
+def wait_for_child(tree: Tree, child: str, timeout_s: float) -> None:
+    """Until the root has logged ``child``'s connection; fails after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if f"root-children: child {child}" in tree.log("root"):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{child} never connected to the root")
+
+
 def tree_config(tmp_path: Path) -> Path:
     text = (CONFIG / "fig1c-cell-per-node.toml").read_text()
     text = text.replace('listen = "127.0.0.1:5620"', f'listen = "0.0.0.0:{PORT}"')
@@ -136,6 +146,8 @@ def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tra
         # The walker starts in the right view and reaches the left one 8 s into the motion; pc-left sees
         # nothing before, so killing it must not disturb tracking.
         wait_for_tracking(received, timeout_s=8.0)
+        # On a loaded machine pc-left may start last: the test is of its rejoining, so it must have joined.
+        wait_for_child(tree, "pc-left", timeout_s=5.0)
         killed = time.time()
         tree.kill("pc-left")
         time.sleep(1.0)
