@@ -245,7 +245,10 @@ class Node:
             return np.zeros(unseen.size, dtype=bool)
         silent_bits = np.bitwise_or.reduce(_cell_bits(self._codes(silent)))
         rows = self._last_seen_by.find(unseen)
-        last = np.where(rows >= 0, self._last_seen_by.columns["cells"][rows], 0)
+        known = rows >= 0
+        if not known.any():
+            return known
+        last = np.where(known, self._last_seen_by.columns["cells"][np.maximum(rows, 0)], 0)
         return (last & silent_bits) != 0
 
     def _remember_cells(self, views: Views, unseen: np.ndarray) -> None:
