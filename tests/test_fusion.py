@@ -112,12 +112,18 @@ def test_a_mirrored_view_is_detected_and_undone():
     assert np.linalg.norm(naive.positions[0, LEFT_HAND] - truth[LEFT_HAND]) > 0.5
 
 
+def settled(seen: np.ndarray, sensors: list[list[float]]) -> WamtFusion:
+    """A mirror-aware fusion after ten frames (30 Hz) of one sensor's view ``seen`` of one person."""
+    fusion = WamtFusion(plain(unmirror=True))
+    for k in range(10):
+        fusion(views([seen], sensors, t=k / 30))
+    return fusion
+
+
 def test_a_single_noisy_toe_reading_does_not_flip_a_view():
     truth = standing(heading_deg=180.0)
-    fusion = WamtFusion(plain(unmirror=True))
     sensors = [[0.0, 1.0, 0.0]]
-    for k in range(10):
-        fusion(views([truth], sensors, t=k / 30))
+    fusion = settled(truth, sensors)
     odd = truth.copy()
     foot, ankle = joint_index("left_foot"), joint_index("left_ankle")
     odd[foot] = odd[ankle] - (odd[foot] - odd[ankle])
@@ -128,10 +134,8 @@ def test_a_single_noisy_toe_reading_does_not_flip_a_view():
 def test_a_view_whose_labels_stay_steady_keeps_its_mirror_decision_against_one_odd_frame():
     # The sensor at z = 4 sees the back of a person facing -Z and reports left and right swapped.
     truth = standing(heading_deg=180.0)
-    fusion = WamtFusion(plain(unmirror=True))
     sensors = [[0.0, 1.0, 4.0]]
-    for k in range(10):
-        fusion(views([truth[MIRROR]], sensors, t=k / 30))
+    fusion = settled(truth[MIRROR], sensors)
     odd = truth[MIRROR]
     for side in ("left", "right"):
         foot, ankle = joint_index(f"{side}_foot"), joint_index(f"{side}_ankle")
@@ -142,10 +146,8 @@ def test_a_view_whose_labels_stay_steady_keeps_its_mirror_decision_against_one_o
 
 def test_a_tracker_that_swaps_its_labels_is_followed_at_once():
     truth = standing(heading_deg=180.0)
-    fusion = WamtFusion(plain(unmirror=True))
     sensors = [[0.0, 1.0, 0.0]]
-    for k in range(10):
-        fusion(views([truth], sensors, t=k / 30))
+    fusion = settled(truth, sensors)
     fused = fusion(views([truth[MIRROR]], sensors, t=10 / 30))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 

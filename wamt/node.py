@@ -139,8 +139,12 @@ class Node:
 
     def alive_cells(self, now: float) -> list[str]:
         """Cells whose latest frame is still valid (at most two periods old)."""
-        horizon = now - VALID_PERIODS * self.period_s
+        horizon = self._valid_since(now)
         return [c for c, latest in self._latest.items() if latest.received >= horizon]
+
+    def _valid_since(self, now: float) -> float:
+        """The oldest arrival time of a frame still valid at ``now``."""
+        return now - VALID_PERIODS * self.period_s
 
     def _all_delivered(self, now: float) -> bool:
         """Whether every valid cell that tracks someone (every valid cell, if none does) has delivered since
@@ -151,14 +155,14 @@ class Node:
         unheard = not self.world_from_cell.keys() <= self._latest.keys()
         if unheard and now < started + VALID_PERIODS * self.period_s:
             return False
-        horizon, merged = now - VALID_PERIODS * self.period_s, self._last_merge
+        horizon, merged = self._valid_since(now), self._last_merge
         alive = [latest for latest in self._latest.values() if latest.received >= horizon]
         tracking = [latest for latest in alive if latest.tracking] or alive
         return all(latest.received > merged for latest in tracking)
 
     def _merge(self, now: float) -> Frame:
         started = time.perf_counter()
-        horizon = now - VALID_PERIODS * self.period_s
+        horizon = self._valid_since(now)
         frames = [latest.frame for latest in self._latest.values()
                   if latest.tracking and latest.received >= horizon]
         silent = tuple(c for c, latest in self._latest.items() if latest.received < horizon)
