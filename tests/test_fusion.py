@@ -60,7 +60,7 @@ def views(poses, sensors, conf=None, times=None, t=0.0, local_ids=None) -> Views
 def plain(**changes) -> FusionSettings:
     """Settings with every part off except those named."""
     off = dict(unmirror=False, time_align=False, quality_weights=False, reject_outliers=False,
-               filter="none", skeleton_profile=False)
+               filter="none", skeleton_profile=False, complete_skeleton=False)
     return FusionSettings(**{**off, **changes})
 
 
@@ -215,6 +215,32 @@ def test_the_filter_bridges_short_gaps_only():
     for k in range(91, 100):
         gone = fusion(views([truth], [[0, 1, 0]], conf=conf, t=k / 30))
     assert gone.position_confidence[0, HAND] == 0.0 or not np.isfinite(gone.positions[0, HAND]).all()
+
+
+def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
+    turn = quaternion.from_axis_angle(UP, math.pi)
+    # The left shin swung 30 degrees forward: the knee's rotation says so, while no view sees the ankle or
+    # the foot (below a near sensor's view).
+    shin = quaternion.multiply(turn, quaternion.from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(-30)))
+    knee, ankle, foot = (joint_index(f"left_{n}") for n in ("knee", "ankle", "foot"))
+    truth = standing()
+    truth[ankle] = truth[knee] + quaternion.rotate(shin, REST_OFFSETS_M[ankle])
+    truth[foot] = truth[ankle] + quaternion.rotate(shin, REST_OFFSETS_M[foot])
+    conf = np.ones(N_JOINTS)
+    conf[[ankle, foot]] = 0.0
+    seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
+    rotations = np.tile(turn, (1, 1, N_JOINTS, 1))
+    rotations[0, 0, knee] = shin
+    seen = dataclasses.replace(seen, rotations=np.where(conf[:, None] > 0, rotations, np.nan))
+    fused = WamtFusion(plain(complete_skeleton=True))(seen)
+    for j in (ankle, foot):
+        np.testing.assert_allclose(fused.positions[0, j], truth[j], atol=1e-9)
+        assert fused.position_confidence[0, j] == 0.1 and fused.weights[0, j] == 0.0
+    assert fused.position_confidence[0, knee] == 1.0
+    assert (truth[ankle] - truth[knee])[2] < -0.15  # swung forward (the person faces -Z), not straight down
+    bare = WamtFusion(plain())(seen)
+    assert not np.isfinite(bare.positions[0, [ankle, foot]]).any()
+    assert (bare.position_confidence[0, [ankle, foot]] == 0).all()
 
 
 def test_bones_are_held_to_the_learned_profile():

@@ -18,6 +18,10 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
    pose's bones to those lengths.
 7. *refine_calibration*: each cell's calibration error against the reference cell (the rig's master)
    is learned from the joints both see, and undone (:mod:`wamt.refinement`).
+8. *complete_skeleton*: a joint no view holds, whose parent is there, is placed a bone's length (the
+   profile's, else the rest pose's) from that parent, turned as the parent's rotation turns the rest
+   pose: a guess for rigs that need every joint (feet below a near sensor's view, say), which the filter
+   smooths as a noisy measurement, reported with confidence 0.1 and weight 0.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quaternion
-from .joints import MIRROR, N_JOINTS, PARENTS, joint_index
+from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
+from .kinematics import topological_order
 from .merge import Merged, Views
 from .refinement import CalibrationRefiner
 from .table import CellCodes, KeyedTable, pair_keys
@@ -83,6 +88,7 @@ class FusionSettings:
     skeleton_profile: bool = True
     profile_seconds: float = 2.0
     refine_calibration: bool = True
+    complete_skeleton: bool = True
     forget_after_s: float = 2.0
 
 
@@ -192,7 +198,11 @@ class WamtFusion:
         fused_conf = np.where(keep, pconf, 0.0).max(axis=1, initial=0.0)
         count = np.where(keep, views.weights, 0.0).sum(axis=1)
         fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, inverse)
-        tracks, bridged = self._filter.update(tracks, _by_point(fused), fused_var, dt_s, s.bridge_s)
+        measured = _by_point(fused)
+        if s.complete_skeleton:
+            lengths = self._people.columns["bone_lengths_m"][rows]
+            measured, fused_conf, fused_var = _complete(measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
+        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, tracks), now)
         if s.skeleton_profile:
@@ -553,6 +563,59 @@ _INCIDENCE[np.arange(_BONES), _BONE_CHILD] = -1.0
 # Child less parent: each bone's vector.
 _BONE_VECTORS = -_INCIDENCE
 _ABS_INCIDENCE_T = np.abs(_INCIDENCE).T
+
+
+def _depths(parents: np.ndarray) -> np.ndarray:
+    """(joints,) how many bones lie between each joint and the root."""
+    depth = np.zeros(parents.size, dtype=np.intp)
+    for j in topological_order(parents):
+        if parents[j] >= 0:
+            depth[j] = depth[parents[j]] + 1
+    return depth
+
+
+_DEPTH = _depths(PARENTS)
+# The joints below the root, a level of the tree at a time: each level's parents are all in the levels before.
+_LEVELS = tuple(np.flatnonzero(_DEPTH == d) for d in range(1, int(_DEPTH.max()) + 1))
+_BONE_OF_JOINT = np.full(N_JOINTS, -1, dtype=np.intp)
+_BONE_OF_JOINT[_BONE_CHILD] = np.arange(_BONES)
+_REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
+_REST_DIRECTIONS = REST_OFFSETS_M / np.maximum(np.sqrt(np.square(REST_OFFSETS_M).sum(axis=-1)), 1e-9)[:, None]
+_COMPLETED_CONFIDENCE = 0.1
+# A guessed joint's error: a bone's length times the error of a rotation that one view may report.
+_COMPLETED_NOISE_M = 0.1
+
+
+def _complete(
+    pose: np.ndarray, conf: np.ndarray, variance: np.ndarray, rot: np.ndarray, rconf: np.ndarray,
+    lengths: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pose with each missing joint whose parent is known placed from that parent, its confidence and
+    its variance per axis (metres squared; the guess's is large, so that the filter smooths it).
+
+    pose: (people, joints, 3) metres, NaN where missing; conf, variance, rconf: (people, joints); rot:
+    (people, joints, 4) global rotations of the segments that start at each joint; lengths: (people,
+    bones) metres, NaN for a bone not learned (the rest pose's length then)."""
+    missing = np.isnan(pose[..., 0])
+    if not missing.any():
+        return pose, conf, variance
+    pose, conf, variance = pose.copy(), conf.copy(), variance.copy()
+    lengths = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
+    turn = np.where((rconf > 0)[..., None], rot, np.nan)
+    for level in _LEVELS:
+        parent = PARENTS[level]
+        # A joint without a rotation of its own (one placed here, too) turns as its parent does.
+        turn[:, level] = np.where(np.isnan(turn[:, level, 3:]), turn[:, parent], turn[:, level])
+        need = missing[:, level]
+        if not need.any():
+            continue
+        bone = quaternion.rotate(turn[:, parent], _REST_DIRECTIONS[level]) * lengths[:, _BONE_OF_JOINT[level], None]
+        placed = pose[:, parent] + bone
+        need &= np.isfinite(placed[..., 0])
+        pose[:, level] = np.where(need[..., None], placed, pose[:, level])
+        conf[:, level] = np.where(need, _COMPLETED_CONFIDENCE, conf[:, level])
+        variance[:, level] = np.where(need, _COMPLETED_NOISE_M**2, variance[:, level])
+    return pose, conf, variance
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
