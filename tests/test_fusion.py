@@ -243,6 +243,41 @@ def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
     assert (bare.position_confidence[0, [ankle, foot]] == 0).all()
 
 
+def test_a_person_no_view_holds_moves_as_one_body_and_relaxes_to_a_symmetric_stance():
+    left_foot, right_foot = joint_index("left_foot"), joint_index("right_foot")
+    left_hip, right_hip = joint_index("left_hip"), joint_index("right_hip")
+    fusion = WamtFusion(plain(filter="kalman"))
+    speed = np.array([0.0, 0.0, -1.0])  # walking towards -Z, facing it
+    for k in range(45):
+        pose = standing(waist=(0.0, 1.0, 4.0)) + speed * k / 30
+        # The left foot swings forward fast as the last frames come in.
+        pose[left_foot] += speed * max(0, k - 35) * 0.03
+        last = fusion(views([pose], [[0.0, 1.0, 0.0]], t=k / 30))
+    for k in range(45, 57):
+        gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+    assert (gone.position_confidence[0] == 0.25).all()
+    waist_moved = gone.positions[0, WAIST] - last.positions[0, WAIST]
+    assert waist_moved[2] < -0.2 and abs(waist_moved[0]) < 0.05  # on along the walk
+    # The body keeps its heading and width.
+    np.testing.assert_allclose(gone.positions[0, left_hip] - gone.positions[0, right_hip],
+                               last.positions[0, left_hip] - last.positions[0, right_hip], atol=0.02)
+    # The swinging foot neither runs ahead of the body nor stays out in front: both feet meet under it.
+    ahead_before = (last.positions[0, right_foot] - last.positions[0, left_foot])[2]
+    ahead_after = (gone.positions[0, right_foot] - gone.positions[0, left_foot])[2]
+    assert ahead_before > 0.2 and abs(ahead_after) < 0.25 * ahead_before
+
+
+def test_someone_standing_whom_no_view_holds_for_a_moment_keeps_their_pose():
+    pose = standing()
+    pose[LEFT_HAND] += [0.0, 0.4, 0.1]  # a raised hand: nothing symmetric about it
+    fusion = WamtFusion(plain(filter="kalman"))
+    for k in range(45):
+        last = fusion(views([pose], [[0.0, 1.0, 0.0]], t=k / 30))
+    for k in range(45, 51):
+        gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+    np.testing.assert_allclose(gone.positions[0], last.positions[0], atol=0.01)
+
+
 def test_bones_are_held_to_the_learned_profile():
     truth = standing()
     fusion = WamtFusion(plain(skeleton_profile=True, profile_seconds=0.5))

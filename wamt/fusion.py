@@ -13,7 +13,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 4. *reject_outliers*: a view further from the predicted pose than a few of its standard deviations is
    left out, unless every view is.
 5. *filter*: a constant-velocity Kalman filter per joint (or a One Euro filter), which also bridges short
-   gaps with its prediction, reported with a low confidence.
+   gaps with its prediction, reported with a low confidence. A person no view holds at all moves on as
+   one body with the waist, the limbs relaxing towards a stance symmetric about the body's midplane.
 6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
    pose's bones to those lengths.
 7. *refine_calibration*: each cell's calibration error against the reference cell (the rig's master)
@@ -123,6 +124,9 @@ _JUMP_SCORE = 0.5
 _JUMP_RATIO = 0.8
 _JUMP_MIN_JOINTS = 6
 _SETTLE_MERGES = 5
+# How fast the limbs of a person no view holds relax towards a symmetric stance: about a stride's swing.
+_RELAX_S = 0.2
+_WALKING_M_S = 1.0
 
 
 class WamtFusion:
@@ -202,6 +206,9 @@ class WamtFusion:
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
             measured, fused_conf, fused_var = _complete(measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
+        unseen = np.isnan(measured[..., 0]).all(axis=1)
+        if unseen.any():
+            tracks = _as_one_body(tracks, unseen, dt_s)
         tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, tracks), now)
@@ -325,6 +332,30 @@ def _label_continuity(squared: np.ndarray, noise: np.ndarray) -> tuple[np.ndarra
     jumped = enough & (swapped < _JUMP_RATIO * as_is)
     steady = enough & (as_is < _JUMP_RATIO * swapped)
     return jumped, steady
+
+
+def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks:
+    """The tracks with the ``unseen`` people (P,), of whom no view holds a joint, moving as one body with
+    their waist, their limbs relaxing towards a stance symmetric about the body's midplane: what a walker
+    whose gait phase is no longer known most likely looks like (fully at a walking pace, not at all
+    standing). Each joint's own velocity would turn and stretch the body within a few frames."""
+    position, velocity = tracks.position.copy(), tracks.velocity.copy()
+    offsets = position[unseen] - position[unseen, _WAIST:_WAIST + 1]
+    # The body's left-right axis along the floor, from its hips and shoulders.
+    across = (offsets[:, _LEFT] - offsets[:, _RIGHT]).sum(axis=1) * np.array([1.0, 0.0, 1.0])
+    width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
+    across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
+    mirrored = offsets[:, MIRROR]
+    mirrored -= 2.0 * (mirrored * across[:, None]).sum(axis=-1, keepdims=True) * across[:, None]
+    target = 0.5 * (offsets + mirrored)
+    target = np.where(np.isfinite(target), target, offsets)
+    # Only a moving body's limbs swing through phases no longer known: someone standing keeps their pose.
+    walk = tracks.velocity[unseen, _WAIST, ::2]
+    pace = np.minimum(np.sqrt((walk * walk).sum(axis=-1)) / _WALKING_M_S, 1.0)
+    share = (1.0 - np.exp(-np.maximum(dt_s[unseen], 0.0) / _RELAX_S)) * np.where(np.isfinite(pace), pace, 0.0)
+    position[unseen] = position[unseen, _WAIST:_WAIST + 1] + offsets + share[:, None, None] * (target - offsets)
+    velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1]
+    return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
 
 
 def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
