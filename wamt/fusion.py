@@ -127,6 +127,8 @@ _SETTLE_MERGES = 5
 # How fast the limbs of a person no view holds relax towards a symmetric stance: about a stride's swing.
 _RELAX_S = 0.2
 _WALKING_M_S = 1.0
+# How fast a person no view holds slows down.
+_COAST_S = 0.5
 
 
 class WamtFusion:
@@ -354,7 +356,10 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     pace = np.minimum(np.sqrt((walk * walk).sum(axis=-1)) / _WALKING_M_S, 1.0)
     share = (1.0 - np.exp(-np.maximum(dt_s[unseen], 0.0) / _RELAX_S)) * np.where(np.isfinite(pace), pace, 0.0)
     position[unseen] = position[unseen, _WAIST:_WAIST + 1] + offsets + share[:, None, None] * (target - offsets)
-    velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1]
+    # Along the floor, slowing down: a walker's bob would lift the body, and someone out of every tracker's
+    # sight has as likely stopped or turned as walked on.
+    coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * np.array([1.0, 0.0, 1.0])
+    velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1] * coast[:, None]
     return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
 
 
