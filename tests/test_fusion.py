@@ -335,6 +335,19 @@ def test_wamt_beats_the_paper_where_a_sensor_sees_the_back(motion_dir: Path):
     assert wamt["id_switches"] == 0
 
 
+def test_feet_below_a_near_sensor_s_view_are_completed_from_the_legs(motion_dir: Path):
+    # In this rig one sensor sees the CMU walker from close by, its left ankle and foot below the view.
+    scenario = load_scenario("holdout-room-to-room", (motion_dir,))
+    scenario = dataclasses.replace(scenario, duration_s=30.0)
+    without = dataclasses.replace(scenario.rig.merge, fusion=FusionSettings(complete_skeleton=False))
+    bare = dataclasses.replace(scenario, rig=dataclasses.replace(scenario.rig, merge=without))
+    completed = score(evaluate(scenario, ["wamt"])[0][0])
+    left_out = score(evaluate(bare, ["wamt"])[0][0])
+    assert left_out["completeness"] < 0.97 and completed["completeness"] >= 0.99
+    # The guesses cost some accuracy, not much: the joints placed are those of a real leg.
+    assert completed["mpjpe_mm"] < left_out["mpjpe_mm"] + 6.0
+
+
 RIG = """
 [rig]
 name = "t"

@@ -207,7 +207,8 @@ class WamtFusion:
         measured = _by_point(fused)
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
-            measured, fused_conf, fused_var = _complete(measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
+            measured, fused_conf, fused_var = _complete(
+                measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
         unseen = np.isnan(measured[..., 0]).all(axis=1)
         if unseen.any():
             tracks = _as_one_body(tracks, unseen, dt_s)
@@ -645,7 +646,8 @@ def _complete(
         need = missing[:, level]
         if not need.any():
             continue
-        bone = quaternion.rotate(turn[:, parent], _REST_DIRECTIONS[level]) * lengths[:, _BONE_OF_JOINT[level], None]
+        bone = quaternion.rotate(turn[:, parent], _REST_DIRECTIONS[level])
+        bone *= lengths[:, _BONE_OF_JOINT[level], None]
         placed = pose[:, parent] + bone
         need &= np.isfinite(placed[..., 0])
         pose[:, level] = np.where(need[..., None], placed, pose[:, level])
