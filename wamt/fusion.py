@@ -194,15 +194,16 @@ class WamtFusion:
         seen = pconf > 0
         variance = _variance(views, pos, pconf, seen, s.quality_weights)
         # Unseen joints as zeros: they weigh nothing in the sums below, but NaN times nothing is NaN.
-        pos = np.where(seen, pos, 0.0)
+        np.copyto(pos, 0.0, where=~seen)
         inverse = 1.0 / variance
         keep = seen
         if s.reject_outliers:
             keep = _consistent(pos, variance, inverse, predicted, seen, s.outlier_sigmas)
-            inverse = np.where(keep, inverse, 0.0)
+            inverse = inverse * keep
         fused, fused_var = _weighted_mean(pos, inverse)
-        fused_conf = np.where(keep, pconf, 0.0).max(axis=1, initial=0.0)
-        count = np.where(keep, views.weights, 0.0).sum(axis=1)
+        # Confidences, weights and inverse variances are finite and not negative: masks multiply them.
+        fused_conf = (pconf * keep).max(axis=1, initial=0.0)
+        count = (views.weights * keep).sum(axis=1)
         fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, inverse)
         measured = _by_point(fused)
         if s.complete_skeleton:
@@ -523,7 +524,8 @@ def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray,
     variance = np.square(sigma, out=sigma)
     variance += _TRACKER_OFFSET_M**2
     variance /= np.maximum(views.weights, 1e-9)
-    return np.where(seen, variance, np.inf)
+    np.copyto(variance, np.inf, where=~seen)
+    return variance
 
 
 def _consistent(
@@ -571,16 +573,16 @@ def _mean_rotations(
     usable = keep & (conf > 0)
     q = _by_axis(rot)
     np.copyto(q, 0.0, where=~usable)
-    total = _aligned_sum(q, np.where(usable, weights, 0.0))
+    total = _aligned_sum(q, weights * usable)
     if not np.isfinite(total).all():
         # A rotation missing where its confidence says it is there: left out.
         usable &= np.isfinite(q).all(axis=0)
         np.copyto(q, 0.0, where=~usable)
-        total = _aligned_sum(q, np.where(usable, weights, 0.0))
+        total = _aligned_sum(q, weights * usable)
     norm = _norm(total)
     np.divide(total, norm, out=total, where=norm > 1e-9)
     total[:, norm <= 1e-9] = np.nan
-    return _by_point(total), np.where(usable, conf, 0.0).max(axis=1)
+    return _by_point(total), (conf * usable).max(axis=1)
 
 
 def _aligned_sum(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
