@@ -638,24 +638,25 @@ def _complete(
     missing = np.isnan(pose[..., 0])
     if not missing.any():
         return pose, conf, variance
-    pose, conf, variance = pose.copy(), conf.copy(), variance.copy()
+    pose = pose.copy()
     lengths = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
     turn = np.where((rconf > 0)[..., None], rot, np.nan)
+    # A joint without a rotation of its own (one placed here, too) turns as its parent does.
     for level in _LEVELS:
-        parent = PARENTS[level]
-        # A joint without a rotation of its own (one placed here, too) turns as its parent does.
-        turn[:, level] = np.where(np.isnan(turn[:, level, 3:]), turn[:, parent], turn[:, level])
+        turn[:, level] = np.where(np.isnan(turn[:, level, 3:]), turn[:, PARENTS[level]], turn[:, level])
+    # Every bone (people, bones, 3) as its parent's rotation turns it and as long as the profile says.
+    bones = quaternion.rotate(turn[:, _BONE_PARENT], _REST_DIRECTIONS[_BONE_CHILD]) * lengths[..., None]
+    placed = np.zeros(missing.shape, dtype=bool)
+    for level in _LEVELS:
         need = missing[:, level]
         if not need.any():
             continue
-        bone = quaternion.rotate(turn[:, parent], _REST_DIRECTIONS[level])
-        bone *= lengths[:, _BONE_OF_JOINT[level], None]
-        placed = pose[:, parent] + bone
-        need &= np.isfinite(placed[..., 0])
-        pose[:, level] = np.where(need[..., None], placed, pose[:, level])
-        conf[:, level] = np.where(need, _COMPLETED_CONFIDENCE, conf[:, level])
-        variance[:, level] = np.where(need, _COMPLETED_NOISE_M**2, variance[:, level])
-    return pose, conf, variance
+        end = pose[:, PARENTS[level]] + bones[:, _BONE_OF_JOINT[level]]
+        need &= np.isfinite(end[..., 0])
+        pose[:, level] = np.where(need[..., None], end, pose[:, level])
+        placed[:, level] = need
+    return (pose, np.where(placed, _COMPLETED_CONFIDENCE, conf),
+            np.where(placed, _COMPLETED_NOISE_M**2, variance))
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
