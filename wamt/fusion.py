@@ -36,7 +36,7 @@ import numpy as np
 
 from . import quaternion
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
-from .kinematics import topological_order
+from .kinematics import depths
 from .merge import Merged, Views
 from .refinement import CalibrationRefiner
 from .table import CellCodes, KeyedTable, pair_keys
@@ -45,6 +45,7 @@ from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 __all__ = ["FusionSettings", "WamtFusion"]
 
 _UP = np.array([0.0, 1.0, 0.0])
+_ALONG_FLOOR = np.array([1.0, 0.0, 1.0])
 _HALF_TURN = quaternion.from_axis_angle(_UP, math.pi)
 _LEFT = np.array([joint_index(n) for n in ("left_hip", "left_shoulder")])
 _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
@@ -346,7 +347,7 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     position, velocity = tracks.position.copy(), tracks.velocity.copy()
     offsets = position[unseen] - position[unseen, _WAIST:_WAIST + 1]
     # The body's left-right axis along the floor, from its hips and shoulders.
-    across = (offsets[:, _LEFT] - offsets[:, _RIGHT]).sum(axis=1) * np.array([1.0, 0.0, 1.0])
+    across = (offsets[:, _LEFT] - offsets[:, _RIGHT]).sum(axis=1) * _ALONG_FLOOR
     width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
     across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
     mirrored = offsets[:, MIRROR]
@@ -360,7 +361,7 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     position[unseen] = position[unseen, _WAIST:_WAIST + 1] + offsets + share[:, None, None] * (target - offsets)
     # Along the floor, slowing down: a walker's bob would lift the body, and someone out of every tracker's
     # sight has as likely stopped or turned as walked on.
-    coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * np.array([1.0, 0.0, 1.0])
+    coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * _ALONG_FLOOR
     velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1] * coast[:, None]
     return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
 
@@ -604,22 +605,14 @@ _BONE_VECTORS = -_INCIDENCE
 _ABS_INCIDENCE_T = np.abs(_INCIDENCE).T
 
 
-def _depths(parents: np.ndarray) -> np.ndarray:
-    """(joints,) how many bones lie between each joint and the root."""
-    depth = np.zeros(parents.size, dtype=np.intp)
-    for j in topological_order(parents):
-        if parents[j] >= 0:
-            depth[j] = depth[parents[j]] + 1
-    return depth
-
-
-_DEPTH = _depths(PARENTS)
+_DEPTH = depths(PARENTS)
 # The joints below the root, a level of the tree at a time: each level's parents are all in the levels before.
 _LEVELS = tuple(np.flatnonzero(_DEPTH == d) for d in range(1, int(_DEPTH.max()) + 1))
 _BONE_OF_JOINT = np.full(N_JOINTS, -1, dtype=np.intp)
 _BONE_OF_JOINT[_BONE_CHILD] = np.arange(_BONES)
 _REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
-_REST_DIRECTIONS = REST_OFFSETS_M / np.maximum(np.sqrt(np.square(REST_OFFSETS_M).sum(axis=-1)), 1e-9)[:, None]
+# Each bone's direction in the rest pose, (bones, 3).
+_REST_DIRECTIONS = REST_OFFSETS_M[_BONE_CHILD] / _REST_LENGTHS_M[:, None]
 _COMPLETED_CONFIDENCE = 0.1
 # A guessed joint's error: a bone's length times the error of a rotation that one view may report.
 _COMPLETED_NOISE_M = 0.1
@@ -645,7 +638,7 @@ def _complete(
     for level in _LEVELS:
         turn[:, level] = np.where(np.isnan(turn[:, level, 3:]), turn[:, PARENTS[level]], turn[:, level])
     # Every bone (people, bones, 3) as its parent's rotation turns it and as long as the profile says.
-    bones = quaternion.rotate(turn[:, _BONE_PARENT], _REST_DIRECTIONS[_BONE_CHILD]) * lengths[..., None]
+    bones = quaternion.rotate(turn[:, _BONE_PARENT], _REST_DIRECTIONS) * lengths[..., None]
     placed = np.zeros(missing.shape, dtype=bool)
     for level in _LEVELS:
         need = missing[:, level]

@@ -12,7 +12,7 @@ import numpy as np
 from . import quaternion as quat
 from .errors import ConfigError
 
-__all__ = ["topological_order", "forward_kinematics"]
+__all__ = ["topological_order", "depths", "forward_kinematics"]
 
 
 def topological_order(parents: np.ndarray) -> np.ndarray:
@@ -21,6 +21,12 @@ def topological_order(parents: np.ndarray) -> np.ndarray:
     ``parents[j]`` is the parent of joint ``j`` or -1 for a root. Raises ConfigError on an index
     out of range or a cycle.
     """
+    return np.argsort(depths(parents), kind="stable")
+
+
+def depths(parents: np.ndarray) -> np.ndarray:
+    """(joints,) int: how many bones lie between each joint and its root (see :func:`topological_order`
+    for ``parents`` and the errors)."""
     par = np.asarray(parents)
     if par.ndim != 1 or not np.issubdtype(par.dtype, np.integer):
         raise ConfigError(f"parents must be a 1-D integer array, got {par!r}")
@@ -41,7 +47,7 @@ def topological_order(parents: np.ndarray) -> np.ndarray:
         depth[ready] = depth[par[ready]] + 1
     if (depth < 0).any():
         raise ConfigError(f"parents: joints {np.flatnonzero(depth < 0).tolist()} form a cycle")
-    return np.argsort(depth, kind="stable")
+    return depth
 
 
 def forward_kinematics(
