@@ -152,6 +152,42 @@ def test_a_tracker_that_swaps_its_labels_is_followed_at_once():
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 
 
+def test_bent_knees_tell_a_view_from_behind_whose_feet_are_out_of_sight():
+    # The person faces -Z, knees bent forwards; the sensor at z = 4 sees the back, swaps the labels, and
+    # sees neither foot, so the toes tell nothing.
+    truth = standing(heading_deg=180.0)
+    sensors = [[0.0, 1.0, 4.0]]
+    no_feet = np.ones(N_JOINTS)
+    no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
+    left_hand_error_m = {}
+    for bend_m in (0.0, 0.08):
+        pose = truth.copy()
+        pose[[joint_index("left_knee"), joint_index("right_knee")], 2] -= bend_m
+        fused = WamtFusion(plain(unmirror=True))(views([pose[MIRROR]], sensors, conf=no_feet))
+        left_hand_error_m[bend_m] = np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND])
+    # Straight legs leave the labels as given; bent ones show where the person faces.
+    assert left_hand_error_m[0.0] > 0.3
+    assert left_hand_error_m[0.08] < 0.01
+
+
+def test_a_view_joining_views_settled_on_their_labels_trusts_their_pose_over_its_own_toes():
+    truth = standing(heading_deg=180.0)
+    sensors = [[0.0, 1.0, 0.0], [-3.0, 1.0, 2.0], [0.0, 1.0, 4.0]]
+    # The third sensor sees the back and swaps the labels, and its feet point backwards: toes that say
+    # the labels are right.
+    joining = truth[MIRROR]
+    for side in ("left", "right"):
+        foot, ankle = joint_index(f"{side}_foot"), joint_index(f"{side}_ankle")
+        joining[foot] = joining[ankle] - (joining[foot] - joining[ankle])
+    alone = WamtFusion(plain(unmirror=True))(views([joining], sensors[2:]))
+    assert np.linalg.norm(alone.positions[0, LEFT_HAND] - truth[LEFT_HAND]) > 0.3
+    fusion = WamtFusion(plain(unmirror=True))
+    for k in range(10):
+        fusion(views([truth, truth], sensors[:2], t=k / 30))
+    fused = fusion(views([truth, truth, joining], sensors, t=10 / 30))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
+
+
 def test_an_old_view_is_brought_forward_with_the_person_s_motion():
     fusion = WamtFusion(plain(time_align=True, filter="kalman"))
     sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]

@@ -4,9 +4,10 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 ``wamt eval`` can show what each one is worth:
 
 1. *unmirror*: a tracker that sees a person from behind reports left and right swapped. A view is taken
-   to be mirrored when its labels disagree with where the person's toes point, with the way the person
-   walks, and with the previous fused pose; the decision has hysteresis per cell and user. Views of a
-   node below (no sensor model behind them) come unmirrored already.
+   to be mirrored when its labels disagree with where the person's toes point, with the way the knees
+   bend, with the way the person walks, and with the previous fused pose (which counts for much in a
+   view that joins others settled on their labels); the decision has hysteresis per cell and user. Views
+   of a node below (no sensor model behind them) come unmirrored already.
 2. *time_align*: views are brought to the newest view's time with the person's fused velocity.
 3. *quality_weights*: each view weighs by the inverse of its expected variance: the sensor model's noise
    at that distance, larger off the sensor's axis and for inferred joints.
@@ -56,9 +57,10 @@ _LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
 _TURN_LEFT = np.array([[-1.0], [1.0]])
 # The limbs as labelled, then with left and right exchanged.
 _LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
+_KNEES = np.array([joint_index(n) for n in ("left_knee", "right_knee")])
 # Each foot and each side's hip and shoulder, then what they are measured from: the ankles, the other
-# side's hip and shoulder.
-_SIDES = np.concatenate((_FEET, _LEFT, _ANKLES, _RIGHT))
+# side's hip and shoulder; then the knees.
+_SIDES = np.concatenate((_FEET, _LEFT, _ANKLES, _RIGHT, _KNEES))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -69,8 +71,13 @@ _UNKNOWN_NOISE_M = 0.03
 _TRACKER_OFFSET_M = 0.025
 _INFERRED_NOISE_FACTOR = 3.0
 _MAX_SPEED_M_S = 4.0
-# Weights of the mirror cues: toes, walking direction, previous fused pose.
-_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25])
+# Weights of the mirror cues: toes, walking direction, previous fused pose, knees.
+_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0])
+# The previous fused pose's weight for a view that joins views settled on their labels: that pose is
+# theirs, not the joining view's own, and surer than any one frame's toes.
+_JOINING_WEIGHT = 4.0
+# A knee this far in front of the line from hip to ankle (bent by about 15 degrees) is a sure cue.
+_KNEE_BEND_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -260,8 +267,11 @@ class WamtFusion:
         # The limbs' noise variance, as labelled and exchanged, relative to a seen joint's at that depth.
         noise = np.where(np.take(views.position_confidence, both_ways) < 1.0, _INFERRED_NOISE_FACTOR**2, 1.0)
         noise = noise.reshape(2, _LIMBS.size, at.size)
-        seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]))
         was, merges = c["mirrored"][rows], c["merges"][rows]
+        settled = merges >= _SETTLE_MERGES
+        others = np.bincount(person, weights=settled, minlength=n_people)[person] - settled
+        seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]),
+                                ~settled & (others > 0))
         # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
@@ -393,31 +403,43 @@ def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.
         return np.nanmedian(padded, axis=1)
 
 
-def _mirror_evidence(sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray) -> np.ndarray:
+def _mirror_evidence(
+    sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray, joining: np.ndarray
+) -> np.ndarray:
     """(n,) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
 
-    sides: (3, 8, n) world metres, each foot and each side's hip and shoulder, then the ankles and the
-    other side's hip and shoulder; velocity: (n, 3) the person's, m/s; distance: (2, limbs, n) metres of
-    the limbs from the predicted fused pose as labelled and with left and right swapped, NaN where unknown."""
+    sides: (3, 10, n) world metres, each foot and each side's hip and shoulder, then the ankles and the
+    other side's hip and shoulder, then the knees; velocity: (n, 3) the person's, m/s; distance: (2, limbs,
+    n) metres of the limbs from the predicted fused pose as labelled and with left and right swapped, NaN
+    where unknown; joining: (n,) views new to a person whom other views settled on their labels see."""
     # Along the floor (x, z), foot less ankle on each side and left less right hip and shoulder, averaged:
     # where the toes point, and the line across the body.
-    offsets = (sides[::2, :4] - sides[::2, 4:]).reshape(2, 2, 2, sides.shape[-1])
+    offsets = (sides[::2, :4] - sides[::2, 4:8]).reshape(2, 2, 2, sides.shape[-1])
     towards = _mean_of_pair(offsets[:, :, 0], offsets[:, :, 1])
     facing = towards[::-1, 1] * _TURN_LEFT
     # The facing against where the toes point and where the person walks, (x and z, 2, n), at once.
     towards[:, 1] = velocity[:, ::2].T
     lengths = _norm(towards)
-    norms = _norm(facing) * lengths
-    cues = np.empty((3, facing.shape[1]))
+    facing_m = _norm(facing)
+    norms = facing_m * lengths
+    cues = np.empty((4, facing.shape[1]))
+    # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
+    # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
+    bent = sides[::2, 8:10] - 0.5 * (sides[::2, 2:7:4] + sides[::2, 4:6])
+    forward = _dot(bent, facing[:, None])
+    cues[3] = _mean_of_pair(forward[0], forward[1])
+    cues[3] /= np.where(facing_m > 1e-9, facing_m * _KNEE_BEND_M, np.nan)
     np.divide(_dot(facing[:, None], towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
     cues[1] = np.where(lengths[1] > 0.4, cues[1], np.nan)
     as_is, swapped = _mean_known(distance)
     cues[2] = 2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6)
     np.minimum(np.maximum(cues, -1.0, out=cues), 1.0, out=cues)
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
-    # faces. The previous pose counts least, since it carries any earlier mistake forward.
+    # faces. The previous pose counts least, since it carries any earlier mistake forward, unless it
+    # comes from other views.
     known = np.isfinite(cues)
     weights = np.where(known, _CUE_WEIGHTS[:, None], 0.0)
+    weights[2] = np.where(joining & known[2], _JOINING_WEIGHT, weights[2])
     # Where no cue is known, nothing weighs and the evidence is 0.
     return (np.where(known, cues, 0.0) * weights).sum(axis=0) / np.maximum(weights.sum(axis=0), 1e-9)
 
