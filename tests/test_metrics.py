@@ -151,6 +151,15 @@ def test_mirrored_person_is_swapped_and_noisy_one_is_not():
     assert only_swapped["lr_swap_rate"] == 1.0
 
 
+def test_a_body_displaced_sideways_keeps_its_labels():
+    truth = _walking_truth_m(4)
+    across = truth[:, :, joint_index("left_hip")] - truth[:, :, joint_index("right_hip")]
+    # Twice the hip width to the left: each right joint lands beyond where its left twin should be.
+    displaced = truth + 2.0 * across[:, :, None]
+    assert score(_trace(displaced, truth))["lr_swap_rate"] == 0.0
+    assert score(_trace(displaced[:, :, MIRROR], truth))["lr_swap_rate"] == 1.0
+
+
 def test_swapped_legs_alone_count_as_a_swap():
     truth = _walking_truth_m(4)
     positions = truth.copy()

@@ -132,8 +132,9 @@ _JUMP_SCORE = 0.5
 _JUMP_RATIO = 0.8
 _JUMP_MIN_JOINTS = 6
 _SETTLE_MERGES = 5
-# How fast the limbs of a person no view holds relax towards a symmetric stance: about a stride's swing.
-_RELAX_S = 0.2
+# How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
+# places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
+_RELAX_S = 0.1
 _WALKING_M_S = 1.0
 # How fast a person no view holds slows down.
 _COAST_S = 0.5
@@ -636,8 +637,9 @@ _REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
 # Each bone's direction in the rest pose, (bones, 3).
 _REST_DIRECTIONS = REST_OFFSETS_M[_BONE_CHILD] / _REST_LENGTHS_M[:, None]
 _COMPLETED_CONFIDENCE = 0.1
-# A guessed joint's error: a bone's length times the error of a rotation that one view may report.
-_COMPLETED_NOISE_M = 0.1
+# A guessed joint's error: about a forearm's length. The rotation that places it may be an inferred
+# joint's, off by much, and the errors of guesses placed from guesses add up along the limb.
+_COMPLETED_NOISE_M = 0.3
 
 
 def _complete(

@@ -53,6 +53,9 @@ _GROUP_OF_JOINT = np.array(
 _LEFT_ARM = np.array([joint_index(f"left_{j}") for j in ("shoulder", "elbow", "wrist", "hand", "fingertip")])
 _LEFT_LEG = np.array([joint_index(f"left_{j}") for j in ("hip", "knee", "ankle", "foot")])
 
+# Where a body is, for the swap test: its hips and shoulders.
+_CORE = np.array([joint_index(f"{s}_{j}") for s in ("left", "right") for j in ("hip", "shoulder")])
+
 # (B,) child and parent joint of every bone (each joint but the root).
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -176,12 +179,19 @@ def jitter_mm_s2(trace: EvalTrace) -> float:
 
 def _limb_cost_m(trace: EvalTrace, left: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(F, P) summed distance to the truth of one limb's joints with labels as given and mirrored,
-    over the left/right pairs present on both sides, and (F, P) whether any such pair exists."""
+    over the left/right pairs present on both sides, each pose taken relative to where its body is (the
+    mean of the hips and shoulders present in both), and (F, P) whether any such pair exists."""
     joints = np.concatenate([left, MIRROR[left]])  # (2L,) both sides
     comparable = _comparable(trace)
     pair = comparable[:, :, left] & comparable[:, :, MIRROR[left]]  # (F, P, L)
     pair2 = np.concatenate([pair, pair], axis=-1)  # (F, P, 2L) one flag per joint of the pair
-    truth = trace.truth[:, :, joints]
+    # A body displaced sideways by more than half its width has its labels right all the same: the
+    # displacement is MPJPE's to count, not a swap.
+    core = comparable[:, :, _CORE, None]
+    count = np.maximum(core.sum(axis=2), 1)
+    offset = (np.where(core, trace.positions[:, :, _CORE], 0.0).sum(axis=2)
+              - np.where(core, trace.truth[:, :, _CORE], 0.0).sum(axis=2)) / count  # (F, P, 3) m
+    truth = trace.truth[:, :, joints] + offset[:, :, None]
     as_given = np.linalg.norm(trace.positions[:, :, joints] - truth, axis=-1)
     mirrored = np.linalg.norm(trace.positions[:, :, MIRROR[joints]] - truth, axis=-1)
     cost = np.where(pair2, as_given, 0.0).sum(axis=-1)
@@ -193,7 +203,8 @@ def lr_swap_rate(trace: EvalTrace) -> float:
     """Share of frames with the person present in the output whose arms or legs are labelled mirrored.
 
     A limb counts as swapped when the summed distance of all its joints to the truth is smaller with left
-    and right exchanged (MIRROR) than as labelled. Summing over the whole limb keeps joint noise, which is
+    and right exchanged (MIRROR) than as labelled, each pose relative to its hips and shoulders, so that
+    only labels count, not where the body is. Summing over the whole limb keeps joint noise, which is
     small against the shoulder or hip width, from flipping the test the way one noisy joint near the
     midline would in a per-joint comparison.
     """
