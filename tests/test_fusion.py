@@ -188,6 +188,22 @@ def test_a_view_joining_views_settled_on_their_labels_trusts_their_pose_over_its
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 
 
+def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_before():
+    # A walker heading +X, watched from ahead, is gone for 1.5 s and comes back facing -X, watched
+    # from ahead again, labels right and feet out of view: the old walking direction would call the
+    # view mirrored.
+    settings = plain(unmirror=True, filter="kalman")
+    fusion = WamtFusion(settings)
+    for k in range(30):
+        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
+        fusion(views([pose], [[4.0, 1.0, 0.0]], t=k / 30))
+    no_feet = np.ones(N_JOINTS)
+    no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
+    back = standing(waist=(0.5, 1.0, 0.0), heading_deg=270.0)
+    fused = fusion(views([back], [[-3.0, 1.0, 0.0]], conf=no_feet, t=1.0 + 1.5))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
+
+
 def test_an_old_view_is_brought_forward_with_the_person_s_motion():
     fusion = WamtFusion(plain(time_align=True, filter="kalman"))
     sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]

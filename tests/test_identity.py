@@ -89,6 +89,16 @@ def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
     assert out[9][0].tolist() == [1] and out[-1][0].tolist() == [1]
 
 
+def test_someone_lost_for_longer_is_looked_for_farther_away():
+    # Lost for 2 s (beyond the 0.5 s of being merely unseen), they may have walked on out of sight.
+    tracker = IdentityTracker()
+    steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
+    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, 70)]
+    steps += [(k * DT, [frame("a", k * DT, {2: (2.6, 2.0)})]) for k in range(70, 75)]
+    out = run(tracker, steps)
+    assert out[-1][0].tolist() == [1]
+
+
 def test_someone_new_far_away_is_a_new_person():
     tracker = IdentityTracker()
     steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]

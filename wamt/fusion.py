@@ -132,6 +132,8 @@ _JUMP_SCORE = 0.5
 _JUMP_RATIO = 0.8
 _JUMP_MIN_JOINTS = 6
 _SETTLE_MERGES = 5
+_SURE_EVIDENCE = 0.8
+_SURE_MEMORY = 0.5
 # How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
 # places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
 _RELAX_S = 0.1
@@ -183,11 +185,17 @@ class WamtFusion:
         person = {name: self._people.columns[name][rows] for name in _TRACKED}
         dt_s = np.where(np.isfinite(person["last_s"]), now - person["last_s"], 0.0)
         tracks = Tracks(person["position"], person["velocity"], person["unseen_s"], person["covariance"])
-        velocity = person["velocity_m_s"]
         # Positions are component-major from here on, (3, people, views, joints) and (3, people, joints):
         # sums over the axes are sums of planes, and (people, views, joints) masks broadcast along the first
         # axis. pos is the merge's own copy, changed in place.
         predicted = _by_axis(tracks.predict(dt_s))
+        # Someone back after more than a gap the filter bridges may have turned or stopped meanwhile: their
+        # old pose and velocity would misplace their views and mislead the mirror decision.
+        velocity = person["velocity_m_s"]
+        back = dt_s > s.bridge_s
+        if back.any():
+            velocity = np.where(back[:, None], 0.0, velocity)
+            predicted[:, back] = np.nan
         pos = _by_axis(views.positions)
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
         # A node below sends its people unmirrored already (no sensor model stands behind its views).
@@ -269,6 +277,10 @@ class WamtFusion:
         noise = np.where(np.take(views.position_confidence, both_ways) < 1.0, _INFERRED_NOISE_FACTOR**2, 1.0)
         noise = noise.reshape(2, _LIMBS.size, at.size)
         was, merges = c["mirrored"][rows], c["merges"][rows]
+        # A view back after more than a gap the filter bridges starts afresh: the person may have turned.
+        away = now - c["last_s"][rows] > self.settings.bridge_s
+        if away.any():
+            was, merges = was & ~away, np.where(away, 0, merges)
         settled = merges >= _SETTLE_MERGES
         others = np.bincount(person, weights=settled, minlength=n_people)[person] - settled
         seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]),
@@ -277,10 +289,15 @@ class WamtFusion:
         # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
         # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
         last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
+        if away.any():
+            last[:, :, away] = np.nan
         squared = _squared_distance(limbs, last[:, None])
         jumped, steady = _label_continuity(squared, noise + c["limb_noise"][rows].T)
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
         memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
+        # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
+        # while the person is side-on, where no jump shows, and the cues then say so frame after frame.
+        memory = np.where(np.abs(seen) > _SURE_EVIDENCE, np.minimum(memory, _SURE_MEMORY), memory)
         score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
         # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
         mirrored = np.where(jumped, ~was, score < np.where(was, 0.2, -0.2))

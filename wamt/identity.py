@@ -8,8 +8,9 @@ near is a newcomer, whom the other cells seeing them in the same merge join by p
 
 A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges (only
 confirmed people are reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
-someone appears within ``reidentify_m`` of where they were predicted to be, until they are forgotten
-after ``forget_after_s``.
+someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
+``search_speed_m_s``, the longer they have been lost: they walked on out of sight), until they are
+forgotten after ``forget_after_s``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class IdentityParams:
     confirm_after: int = 3
     lost_after_s: float = 0.5
     reidentify_m: float = 1.5
+    search_speed_m_s: float = 1.5
     forget_after_s: float = 3.0
     max_speed_m_s: float = 3.0
 
@@ -136,7 +138,9 @@ class IdentityTracker:
         kept = self._people.find(before)
         paired = np.flatnonzero(kept >= 0)
         cost[paired, kept[paired]] -= self.params.keep_bonus_m
-        gate = np.where(unseen > self.params.lost_after_s, self.params.reidentify_m, self.params.gate_m)
+        lost_s = unseen - self.params.lost_after_s
+        gate = np.where(lost_s > 0, self.params.reidentify_m + self.params.search_speed_m_s * lost_s,
+                        self.params.gate_m)
         cost = np.where(cost <= gate[None, :], cost, _FAR)
         nearest = cost.argmin(axis=1)
         users = np.arange(n_users)
