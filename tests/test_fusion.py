@@ -204,6 +204,21 @@ def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_b
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 
+def test_a_tracker_that_turns_its_labels_with_the_person_is_corrected_within_a_few_frames():
+    # The person turns round from facing the sensor (-Z) to facing away in one frame, and the tracker
+    # swaps its labels as it does: the limbs stay where they were labelled, so no jump shows, but the
+    # toes and the bent knees point the other way from then on.
+    knees = [joint_index("left_knee"), joint_index("right_knee")]
+    facing = standing(heading_deg=180.0)
+    facing[knees, 2] -= 0.08
+    away = standing(heading_deg=0.0)
+    away[knees, 2] += 0.08
+    sensors = [[0.0, 1.0, -3.0]]
+    fusion = settled(facing, sensors)
+    fused = [fusion(views([away[MIRROR]], sensors, t=(10 + k) / 30)) for k in range(3)]
+    assert np.linalg.norm(fused[-1].positions[0, LEFT_HAND] - away[LEFT_HAND]) < 0.01
+
+
 def test_an_old_view_is_brought_forward_with_the_person_s_motion():
     fusion = WamtFusion(plain(time_align=True, filter="kalman"))
     sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]
