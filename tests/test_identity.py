@@ -80,23 +80,24 @@ def test_two_people_passing_close_keep_their_ids():
     assert first[0][0] != first[0][1]
 
 
-def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
+def gone_and_back(gone_frames: int, back_at: tuple[float, float]) -> list[list[np.ndarray]]:
+    """The ids of a person seen for 10 frames at (0, 2), then by no cell, then as a new user at back_at."""
     tracker = IdentityTracker()
+    back = 10 + gone_frames
     steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
-    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, 40)]
-    steps += [(k * DT, [frame("a", k * DT, {2: (0.4, 2.0)})]) for k in range(40, 45)]
-    out = run(tracker, steps)
+    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, back)]
+    steps += [(k * DT, [frame("a", k * DT, {2: back_at})]) for k in range(back, back + 5)]
+    return run(tracker, steps)
+
+
+def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
+    out = gone_and_back(30, (0.4, 2.0))
     assert out[9][0].tolist() == [1] and out[-1][0].tolist() == [1]
 
 
 def test_someone_lost_for_longer_is_looked_for_farther_away():
     # Lost for 2 s (beyond the 0.5 s of being merely unseen), they may have walked on out of sight.
-    tracker = IdentityTracker()
-    steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
-    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, 70)]
-    steps += [(k * DT, [frame("a", k * DT, {2: (2.6, 2.0)})]) for k in range(70, 75)]
-    out = run(tracker, steps)
-    assert out[-1][0].tolist() == [1]
+    assert gone_and_back(60, (2.6, 2.0))[-1][0].tolist() == [1]
 
 
 def test_someone_new_far_away_is_a_new_person():
