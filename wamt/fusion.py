@@ -76,7 +76,7 @@ _CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0])
 # The previous fused pose's weight for a view that joins views settled on their labels: that pose is
 # theirs, not the joining view's own, and surer than any one frame's toes.
 _JOINING_WEIGHT = 4.0
-# A knee this far in front of the line from hip to ankle (bent by about 15 degrees) is a sure cue.
+# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue.
 _KNEE_BEND_M = 0.05
 
 
@@ -132,6 +132,7 @@ _JUMP_SCORE = 0.5
 _JUMP_RATIO = 0.8
 _JUMP_MIN_JOINTS = 6
 _SETTLE_MERGES = 5
+# Evidence clearer than this (the cues agree) keeps at most this share of a view's old score.
 _SURE_EVIDENCE = 0.8
 _SURE_MEMORY = 0.5
 # How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
@@ -294,7 +295,7 @@ class WamtFusion:
         squared = _squared_distance(limbs, last[:, None])
         jumped, steady = _label_continuity(squared, noise + c["limb_noise"][rows].T)
         # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
-        memory = np.where(steady & (merges >= _SETTLE_MERGES), _STEADY_MEMORY, _SCORE_MEMORY)
+        memory = np.where(steady & settled, _STEADY_MEMORY, _SCORE_MEMORY)
         # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
         # while the person is side-on, where no jump shows, and the cues then say so frame after frame.
         memory = np.where(np.abs(seen) > _SURE_EVIDENCE, np.minimum(memory, _SURE_MEMORY), memory)
