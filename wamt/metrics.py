@@ -177,21 +177,25 @@ def jitter_mm_s2(trace: EvalTrace) -> float:
     return float(_masked_mean(np.linalg.norm(np.where(run[..., None], accel, 0.0), axis=-1), run))
 
 
-def _limb_cost_m(trace: EvalTrace, left: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(F, P) summed distance to the truth of one limb's joints with labels as given and mirrored,
-    over the left/right pairs present on both sides, each pose taken relative to where its body is (the
-    mean of the hips and shoulders present in both), and (F, P) whether any such pair exists."""
-    joints = np.concatenate([left, MIRROR[left]])  # (2L,) both sides
-    comparable = _comparable(trace)
-    pair = comparable[:, :, left] & comparable[:, :, MIRROR[left]]  # (F, P, L)
-    pair2 = np.concatenate([pair, pair], axis=-1)  # (F, P, 2L) one flag per joint of the pair
-    # A body displaced sideways by more than half its width has its labels right all the same: the
-    # displacement is MPJPE's to count, not a swap.
+def _body_offset_m(trace: EvalTrace, comparable: np.ndarray) -> np.ndarray:
+    """(F, P, 3) where the output body is against the truth's: the mean offset of the hips and shoulders
+    present in both, zero where none is."""
     core = comparable[:, :, _CORE, None]
     count = np.maximum(core.sum(axis=2), 1)
-    offset = (np.where(core, trace.positions[:, :, _CORE], 0.0).sum(axis=2)
-              - np.where(core, trace.truth[:, :, _CORE], 0.0).sum(axis=2)) / count  # (F, P, 3) m
-    truth = trace.truth[:, :, joints] + offset[:, :, None]
+    return (np.where(core, trace.positions[:, :, _CORE], 0.0).sum(axis=2)
+            - np.where(core, trace.truth[:, :, _CORE], 0.0).sum(axis=2)) / count
+
+
+def _limb_cost_m(
+    trace: EvalTrace, left: np.ndarray, comparable: np.ndarray, offset_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F, P) summed distance to the truth of one limb's joints with labels as given and mirrored,
+    over the left/right pairs present on both sides, the output taken back by its body's offset_m (F, P,
+    3), and (F, P) whether any such pair exists."""
+    joints = np.concatenate([left, MIRROR[left]])  # (2L,) both sides
+    pair = comparable[:, :, left] & comparable[:, :, MIRROR[left]]  # (F, P, L)
+    pair2 = np.concatenate([pair, pair], axis=-1)  # (F, P, 2L) one flag per joint of the pair
+    truth = trace.truth[:, :, joints] + offset_m[:, :, None]
     as_given = np.linalg.norm(trace.positions[:, :, joints] - truth, axis=-1)
     mirrored = np.linalg.norm(trace.positions[:, :, MIRROR[joints]] - truth, axis=-1)
     cost = np.where(pair2, as_given, 0.0).sum(axis=-1)
@@ -209,8 +213,12 @@ def lr_swap_rate(trace: EvalTrace) -> float:
     midline would in a per-joint comparison.
     """
     swapped = np.zeros(np.shape(trace.output_ids), dtype=bool)
+    comparable = _comparable(trace)
+    # A body displaced sideways by more than half its width has its labels right all the same: the
+    # displacement is MPJPE's to count, not a swap.
+    offset_m = _body_offset_m(trace, comparable)
     for left in (_LEFT_ARM, _LEFT_LEG):
-        cost, cost_mirrored, defined = _limb_cost_m(trace, left)
+        cost, cost_mirrored, defined = _limb_cost_m(trace, left, comparable, offset_m)
         swapped |= defined & (cost_mirrored < cost)
     person_present = _present(trace).any(axis=-1)
     return float(_masked_mean(swapped.astype(np.float64), person_present))
