@@ -3,11 +3,9 @@
 Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[merge]`` table), so that
 ``wamt eval`` can show what each one is worth:
 
-1. *unmirror*: a tracker that sees a person from behind reports left and right swapped. A view is taken
-   to be mirrored when its labels disagree with where the person's toes point, with the way the knees
-   bend, with the way the person walks, and with the previous fused pose (which counts for much in a
-   view that joins others settled on their labels); the decision has hysteresis per cell and user. Views
-   of a node below (no sensor model behind them) come unmirrored already.
+1. *unmirror*: a tracker that sees a person from behind reports left and right swapped; such views are
+   found (:mod:`wamt.mirror`) and their labels exchanged back. Views of a node below (no sensor model
+   behind them) come unmirrored already.
 2. *time_align*: views are brought to the newest view's time with the person's fused velocity.
 3. *quality_weights*: each view weighs by the inverse of its expected variance: the sensor model's noise
    at that distance, larger off the sensor's axis and for inferred joints.
@@ -39,8 +37,9 @@ from . import quaternion
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from .kinematics import depths
 from .merge import Merged, Views
+from .mirror import MirrorDecisions
 from .refinement import CalibrationRefiner
-from .table import CellCodes, KeyedTable, pair_keys
+from .table import KeyedTable
 from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 
 __all__ = ["FusionSettings", "WamtFusion"]
@@ -50,17 +49,6 @@ _ALONG_FLOOR = np.array([1.0, 0.0, 1.0])
 _HALF_TURN = quaternion.from_axis_angle(_UP, math.pi)
 _LEFT = np.array([joint_index(n) for n in ("left_hip", "left_shoulder")])
 _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
-_ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
-_FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
-_LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
-# (x, z) -> (-z, x) on the floor: from the line across the body (left less right) to where it faces.
-_TURN_LEFT = np.array([[-1.0], [1.0]])
-# The limbs as labelled, then with left and right exchanged.
-_LIMBS_BOTH_WAYS = np.concatenate((_LIMBS, MIRROR[_LIMBS]))
-_KNEES = np.array([joint_index(n) for n in ("left_knee", "right_knee")])
-# Each foot and each side's hip and shoulder, then what they are measured from: the ankles, the other
-# side's hip and shoulder; then the knees.
-_SIDES = np.concatenate((_FEET, _LEFT, _ANKLES, _RIGHT, _KNEES))
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
@@ -71,13 +59,6 @@ _UNKNOWN_NOISE_M = 0.03
 _TRACKER_OFFSET_M = 0.025
 _INFERRED_NOISE_FACTOR = 3.0
 _MAX_SPEED_M_S = 4.0
-# Weights of the mirror cues: toes, walking direction, previous fused pose, knees.
-_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0])
-# The previous fused pose's weight for a view that joins views settled on their labels: that pose is
-# theirs, not the joining view's own, and surer than any one frame's toes.
-_JOINING_WEIGHT = 4.0
-# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue.
-_KNEE_BEND_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -113,28 +94,8 @@ _PERSON_DEFAULTS = {
     "bone_lengths_m": np.full(_BONES, math.nan),
     "learned": False,
 }
-# Per (cell, the cell's user id): the mirror decision and its smoothed evidence.
-_VIEW_DEFAULTS = {
-    "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
-    # The limbs as the cell labelled them last time, (axes, limbs) world metres, and their noise variance
-    # relative to a seen joint's: to see the labels jump.
-    "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
-}
 # What a merge reads of each person's state.
 _TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covariance")
-# How much of a view's mirror score carries over to the next merge (while its labels are steady, and
-# otherwise), and the score a label jump sets.
-_SCORE_MEMORY = 0.3
-_STEADY_MEMORY = 0.9
-_JUMP_SCORE = 0.5
-# Labels jump (or stay) when the limbs' squared distances to last time's, each over its expected noise,
-# sum to at most _JUMP_RATIO of the other labelling's with left and right exchanged (as labelled).
-_JUMP_RATIO = 0.8
-_JUMP_MIN_JOINTS = 6
-_SETTLE_MERGES = 5
-# Evidence clearer than this (the cues agree) keeps at most this share of a view's old score.
-_SURE_EVIDENCE = 0.8
-_SURE_MEMORY = 0.5
 # How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
 # places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
 _RELAX_S = 0.1
@@ -150,8 +111,7 @@ class WamtFusion:
         self.settings = settings or FusionSettings()
         self._filter = make_filter(self.settings)
         self._people = KeyedTable(_PERSON_DEFAULTS)
-        self._views = KeyedTable(_VIEW_DEFAULTS)
-        self._codes = CellCodes()
+        self._mirror = MirrorDecisions(self.settings.bridge_s)
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
@@ -201,7 +161,7 @@ class WamtFusion:
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
         # A node below sends its people unmirrored already (no sensor model stands behind its views).
         if s.unmirror and np.isfinite(views.noise_m).any():
-            mirrored = self._mirrored(views, pos, velocity, predicted, now)
+            mirrored = self._mirror(views, pos, velocity, predicted, now)
             rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)
         if self._refiner is not None:
             as_given = pos.transpose(1, 2, 3, 0)
@@ -253,61 +213,7 @@ class WamtFusion:
         if not alive.all():
             self._drop_samples(self._people.keys[~alive])
         self._people.keep(alive)
-        self._views.keep(self._views.columns["last_s"] >= horizon)
-
-    def _mirrored(
-        self, views: Views, pos: np.ndarray, velocity: np.ndarray, predicted: np.ndarray, now: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The (person, view) index pairs of the views that report a person with left and right swapped.
-
-        pos: (3, people, views, joints) the views' positions; predicted: (3, people, joints) the fused pose
-        expected now, NaN where unknown; velocity: (people, 3) m/s."""
-        pair = np.flatnonzero(views.local_ids >= 0)
-        n_people, n_views, n_joints = pos.shape[1:]
-        person, view = np.divmod(pair, n_views)
-        rows = self._views.rows(pair_keys(self._codes(views.view_cells)[view], views.local_ids.ravel()[pair]))
-        c = self._views.columns
-        # Joints of the seen (person, view) pairs as (3, joints, pairs): the pairs last, for long inner loops.
-        # The limbs are (3, as labelled or exchanged, limbs, pairs), and measured from the predicted pose's.
-        flat, at = pos.reshape(3, -1), pair * n_joints
-        both_ways = _LIMBS_BOTH_WAYS[:, None] + at
-        limbs = np.take(flat, both_ways, axis=1).reshape(3, 2, _LIMBS.size, at.size)
-        expected = np.take(predicted.reshape(3, -1), _LIMBS[:, None] + person * n_joints, axis=1)
-        sides = np.take(flat, _SIDES[:, None] + at, axis=1)
-        # The limbs' noise variance, as labelled and exchanged, relative to a seen joint's at that depth.
-        noise = np.where(np.take(views.position_confidence, both_ways) < 1.0, _INFERRED_NOISE_FACTOR**2, 1.0)
-        noise = noise.reshape(2, _LIMBS.size, at.size)
-        was, merges = c["mirrored"][rows], c["merges"][rows]
-        # A view back after more than a gap the filter bridges starts afresh: the person may have turned.
-        away = now - c["last_s"][rows] > self.settings.bridge_s
-        if away.any():
-            was, merges = was & ~away, np.where(away, 0, merges)
-        settled = merges >= _SETTLE_MERGES
-        others = np.bincount(person, weights=settled, minlength=n_people)[person] - settled
-        seen = _mirror_evidence(sides, velocity[person], _distance(limbs, expected[:, None]),
-                                ~settled & (others > 0))
-        # A tracker that changes its mind swaps the labels of the whole body from one frame to the next.
-        # Where its limbs are clear enough to tell, that jump (or its absence) is surer than any single
-        # frame's cues: the decision flips with a jump, and otherwise keeps to its course.
-        last = np.ascontiguousarray(c["limbs"][rows].transpose(1, 2, 0))
-        if away.any():
-            last[:, :, away] = np.nan
-        squared = _squared_distance(limbs, last[:, None])
-        jumped, steady = _label_continuity(squared, noise + c["limb_noise"][rows].T)
-        # A view new to the merge decides on its first frames' cues alone, which may mislead at first.
-        memory = np.where(steady & settled, _STEADY_MEMORY, _SCORE_MEMORY)
-        # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
-        # while the person is side-on, where no jump shows, and the cues then say so frame after frame.
-        memory = np.where(np.abs(seen) > _SURE_EVIDENCE, np.minimum(memory, _SURE_MEMORY), memory)
-        score = np.where(merges > 0, memory * c["score"][rows] + (1 - memory) * seen, seen)
-        # Hysteresis: flip only on clear evidence, so noise cannot make a view flicker.
-        mirrored = np.where(jumped, ~was, score < np.where(was, 0.2, -0.2))
-        if jumped.any():
-            score = np.where(jumped, np.where(mirrored, -_JUMP_SCORE, _JUMP_SCORE), score)
-        c["score"][rows], c["mirrored"][rows], c["last_s"][rows] = score, mirrored, now
-        c["merges"][rows], c["limbs"][rows] = merges + 1, limbs[:, 0].transpose(2, 0, 1)
-        c["limb_noise"][rows] = noise[0].T
-        return person[mirrored], view[mirrored]
+        self._mirror.forget(horizon)
 
     def _hold_bones(self, rows: np.ndarray, fused: np.ndarray, conf: np.ndarray, now: float) -> np.ndarray:
         columns = self._people.columns
@@ -350,22 +256,6 @@ class WamtFusion:
             logged_ids, logged = self._logged()
             kept = ~np.isin(logged_ids, ids)
             self._samples = [(logged_ids[kept], logged[kept])]
-
-
-def _label_continuity(squared: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) whether views' limbs match their previous labelling far better with left and right exchanged
-    (jumped), or far better as labelled (steady); neither when unclear. squared: (2, limbs, n) squared
-    metres from the previous labelling, as labelled and exchanged; noise: (2, limbs, n) the variance of
-    each difference, relative to the sensor's noise at that depth (which cancels in the comparison)."""
-    both = np.isfinite(squared).all(axis=0)
-    count = both.sum(axis=0)
-    # Near a sensor's range limit inferred joints are noise mostly: weighed by their noise, the seen
-    # joints tell a jump from noise even there.
-    as_is, swapped = np.where(both, squared / noise, 0.0).sum(axis=1)
-    enough = count >= _JUMP_MIN_JOINTS
-    jumped = enough & (swapped < _JUMP_RATIO * as_is)
-    steady = enough & (as_is < _JUMP_RATIO * swapped)
-    return jumped, steady
 
 
 def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks:
@@ -422,47 +312,6 @@ def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.
         return np.nanmedian(padded, axis=1)
 
 
-def _mirror_evidence(
-    sides: np.ndarray, velocity: np.ndarray, distance: np.ndarray, joining: np.ndarray
-) -> np.ndarray:
-    """(n,) in [-1, 1]: > 0 where a view's left and right look right, < 0 where swapped.
-
-    sides: (3, 10, n) world metres, each foot and each side's hip and shoulder, then the ankles and the
-    other side's hip and shoulder, then the knees; velocity: (n, 3) the person's, m/s; distance: (2, limbs,
-    n) metres of the limbs from the predicted fused pose as labelled and with left and right swapped, NaN
-    where unknown; joining: (n,) views new to a person whom other views settled on their labels see."""
-    # Along the floor (x, z), foot less ankle on each side and left less right hip and shoulder, averaged:
-    # where the toes point, and the line across the body.
-    offsets = (sides[::2, :4] - sides[::2, 4:8]).reshape(2, 2, 2, sides.shape[-1])
-    towards = _mean_of_pair(offsets[:, :, 0], offsets[:, :, 1])
-    facing = towards[::-1, 1] * _TURN_LEFT
-    # The facing against where the toes point and where the person walks, (x and z, 2, n), at once.
-    towards[:, 1] = velocity[:, ::2].T
-    lengths = _norm(towards)
-    facing_m = _norm(facing)
-    norms = facing_m * lengths
-    cues = np.empty((4, facing.shape[1]))
-    # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
-    # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
-    bent = sides[::2, 8:10] - 0.5 * (sides[::2, 2:7:4] + sides[::2, 4:6])
-    forward = _dot(bent, facing[:, None])
-    cues[3] = _mean_of_pair(forward[0], forward[1])
-    cues[3] /= np.where(facing_m > 1e-9, facing_m * _KNEE_BEND_M, np.nan)
-    np.divide(_dot(facing[:, None], towards), np.where(norms > 1e-9, norms, np.nan), out=cues[:2])
-    cues[1] = np.where(lengths[1] > 0.4, cues[1], np.nan)
-    as_is, swapped = _mean_known(distance)
-    cues[2] = 2.0 * (swapped - as_is) / np.maximum(swapped + as_is, 1e-6)
-    np.minimum(np.maximum(cues, -1.0, out=cues), 1.0, out=cues)
-    # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
-    # faces. The previous pose counts least, since it carries any earlier mistake forward, unless it
-    # comes from other views.
-    known = np.isfinite(cues)
-    weights = np.where(known, _CUE_WEIGHTS[:, None], 0.0)
-    weights[2] = np.where(joining & known[2], _JOINING_WEIGHT, weights[2])
-    # Where no cue is known, nothing weighs and the evidence is 0.
-    return (np.where(known, cues, 0.0) * weights).sum(axis=0) / np.maximum(weights.sum(axis=0), 1e-9)
-
-
 def _by_axis(a: np.ndarray) -> np.ndarray:
     """(..., k) -> a component-major copy (k, ...)."""
     return np.ascontiguousarray(a.transpose(a.ndim - 1, *range(a.ndim - 1)))
@@ -504,21 +353,6 @@ def _squared_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     total += np.square(a[2] - b[2])
     total += np.square(a[1] - b[1])
     return total
-
-
-def _mean_known(distance: np.ndarray) -> np.ndarray:
-    """(2, n) mean over the limbs of distances (2, limbs, n) where known, NaN where none is."""
-    count = np.isfinite(distance).sum(axis=1)
-    # Distances are not negative: fmax passes them, and puts zero for the unknown (NaN) ones.
-    total = np.fmax(distance, 0.0).sum(axis=1)
-    return np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0)
-
-
-def _mean_of_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Mean of vectors a and b where both are known, else the known one (np.fmax passes over NaN), else NaN
-    (a vector is NaN in all its components or none)."""
-    mean = (a + b) * 0.5
-    return np.where(np.isnan(mean), np.fmax(a, b), mean)
 
 
 def _unmirror(

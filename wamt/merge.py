@@ -1,8 +1,9 @@
 """Merge strategies: many views of each person -> one most probable pose per person.
 
-A strategy is a callable ``Views -> Merged``, vectorised over people and joints; the only loop a strategy
-may have is over the (few) views. A strategy may keep state from merge to merge (filters, per-view
-decisions), so a node makes its own from a factory in :data:`STRATEGIES`.
+A strategy is a callable ``Views -> Merged``, vectorised over people, views and joints: array operations,
+or a compiled kernel (numba) where many small steps per joint would cost more in numpy's per-call overhead
+than in arithmetic; never a Python loop over people or joints. A strategy may keep state from merge to
+merge (filters, per-view decisions), so a node makes its own from a factory in :data:`STRATEGIES`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,269 @@
+"""The mirror decision: whether a view reports a person with left and right swapped.
+
+A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
+its labels disagree with where the person's toes point, with the way the knees bend, with the way the
+person walks, and with the previous fused pose (which counts for much in a view that joins others
+settled on their labels). A tracker that changes its mind swaps the labels of the whole body from one
+frame to the next: where the limbs are clear enough to tell, that jump (or its absence) is surer than any
+one frame's cues. The decision has hysteresis per (cell, user).
+
+The decision is one compiled pass over the (person, view) pairs: a few dozen scalar operations per pair,
+which as array operations on a hundred pairs would cost far more in numpy's per-call overhead than in
+arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .joints import MIRROR, joint_index
+from .merge import Views
+from .table import CellCodes, KeyedTable, pair_keys
+
+__all__ = ["MirrorDecisions"]
+
+_LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+_LIMBS_SWAPPED = np.asarray(MIRROR)[_LIMBS]
+_HIPS = np.array([joint_index(n) for n in ("left_hip", "right_hip")])
+_SHOULDERS = np.array([joint_index(n) for n in ("left_shoulder", "right_shoulder")])
+_ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
+_FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
+_KNEES = np.array([joint_index(n) for n in ("left_knee", "right_knee")])
+# Weights of the cues: toes, walking direction, previous fused pose, knees.
+_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0])
+# The previous fused pose's weight for a view that joins views settled on their labels: that pose is
+# theirs, not the joining view's own, and surer than any one frame's toes.
+_JOINING_WEIGHT = 4.0
+# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue.
+_KNEE_BEND_M = 0.05
+# Walking slower than this says nothing of where a person faces.
+_WALK_CUE_M_S = 0.4
+# An inferred joint's noise variance relative to a seen one's.
+_INFERRED_VARIANCE = 9.0
+# How much of a view's score carries over to the next merge (while its labels are steady, and otherwise),
+# and the score a label jump sets.
+_SCORE_MEMORY = 0.3
+_STEADY_MEMORY = 0.9
+_JUMP_SCORE = 0.5
+# Labels jump (or stay) when the limbs' squared distances to last time's, each over its expected noise,
+# sum to at most _JUMP_RATIO of the other labelling's with left and right exchanged (as labelled).
+_JUMP_RATIO = 0.8
+_JUMP_MIN_JOINTS = 6
+_SETTLE_MERGES = 5
+# Evidence clearer than this (the cues agree) keeps at most this share of a view's old score.
+_SURE_EVIDENCE = 0.8
+_SURE_MEMORY = 0.5
+# The score beyond which the decision flips: hysteresis, so that noise cannot make a view flicker.
+_FLIP_SCORE = 0.2
+
+# Per (cell, the cell's user id): the decision, its smoothed evidence, and the limbs as the cell labelled
+# them last time, (axes, limbs) world metres, with their noise variance relative to a seen joint's.
+_VIEW_DEFAULTS = {
+    "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
+    "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
+}
+
+
+class MirrorDecisions:
+    """The decision of every (cell, user) pair, kept from merge to merge."""
+
+    def __init__(self, bridge_s: float) -> None:
+        # A view back after more than this starts afresh: the person may have turned meanwhile.
+        self.bridge_s = bridge_s
+        self._views = KeyedTable(_VIEW_DEFAULTS)
+        self._codes = CellCodes()
+
+    def __call__(
+        self, views: Views, pos: np.ndarray, velocity_m_s: np.ndarray, predicted: np.ndarray, now: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The (person, view) index pairs of the views that report a person with left and right swapped.
+
+        pos: (3, people, views, joints) the views' world positions; predicted: (3, people, joints) the
+        fused pose expected now, NaN where unknown; velocity_m_s: (people, 3)."""
+        pair = np.flatnonzero(views.local_ids >= 0)
+        person, view = np.divmod(pair, pos.shape[2])
+        keys = pair_keys(self._codes(views.view_cells)[view], views.local_ids.ravel()[pair])
+        rows = self._views.rows(keys)
+        c = self._views.columns
+        mirrored = np.empty(pair.size, dtype=np.bool_)
+        _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
+                self.bridge_s, c["score"], c["mirrored"], c["last_s"], c["merges"], c["limbs"],
+                c["limb_noise"], mirrored)
+        return person[mirrored], view[mirrored]
+
+    def forget(self, horizon_s: float) -> None:
+        """Drop the decisions of views last seen before ``horizon_s``."""
+        self._views.keep(self._views.columns["last_s"] >= horizon_s)
+
+
+@numba.njit(cache=True)
+def _pair_mean(a: float, b: float) -> float:
+    """The mean of a and b where both are known, else the known one, else NaN."""
+    if math.isnan(a):
+        return b
+    if math.isnan(b):
+        return a
+    return (a + b) * 0.5
+
+
+@numba.njit(cache=True)
+def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s,
+            score, was_mirrored, last_s, merges, limbs, limb_noise, mirrored):
+    """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
+
+    pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
+    velocity: (people, 3); the table columns are indexed by row."""
+    n = person.size
+    # Who is back after a gap, and which views settled on their labels already (per person, how many).
+    fresh = np.empty(n, dtype=np.bool_)
+    settled_views = np.zeros(predicted.shape[1], dtype=np.int64)
+    for k in range(n):
+        fresh[k] = now - last_s[rows[k]] > bridge_s
+        if not fresh[k] and merges[rows[k]] >= _SETTLE_MERGES:
+            settled_views[person[k]] += 1
+    for k in range(n):
+        p, v, r = person[k], view[k], rows[k]
+        was = was_mirrored[r] and not fresh[k]
+        count = 0 if fresh[k] else merges[r]
+        settled = count >= _SETTLE_MERGES
+        joining = not settled and settled_views[p] > 0
+        evidence = _evidence(pos, predicted, velocity, p, v, joining)
+        jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
+        memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
+        # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
+        # while the person is side-on, where no jump shows, and the cues then say so frame after frame.
+        if abs(evidence) > _SURE_EVIDENCE:
+            memory = min(memory, _SURE_MEMORY)
+        new_score = memory * score[r] + (1 - memory) * evidence if count > 0 else evidence
+        if jumped:
+            decided = not was
+            new_score = -_JUMP_SCORE if decided else _JUMP_SCORE
+        else:
+            decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
+        score[r], was_mirrored[r], last_s[r], merges[r] = new_score, decided, now, count + 1
+        for i in range(_LIMBS.size):
+            joint = _LIMBS[i]
+            for axis in range(3):
+                limbs[r, axis, i] = pos[axis, p, v, joint]
+            limb_noise[r, i] = _INFERRED_VARIANCE if confidence[p, v, joint] < 1.0 else 1.0
+        mirrored[k] = decided
+
+
+@numba.njit(cache=True)
+def _evidence(pos, predicted, velocity, p, v, joining):
+    """In [-1, 1]: > 0 where view v's left and right of person p look right, < 0 where swapped."""
+    # Along the floor (x, z): where the toes point (foot less ankle) and the line across the body (left
+    # less right hip and shoulder), each the mean of both sides.
+    toes_x = _pair_mean(pos[0, p, v, _FEET[0]] - pos[0, p, v, _ANKLES[0]],
+                        pos[0, p, v, _FEET[1]] - pos[0, p, v, _ANKLES[1]])
+    toes_z = _pair_mean(pos[2, p, v, _FEET[0]] - pos[2, p, v, _ANKLES[0]],
+                        pos[2, p, v, _FEET[1]] - pos[2, p, v, _ANKLES[1]])
+    across_x = _pair_mean(pos[0, p, v, _HIPS[0]] - pos[0, p, v, _HIPS[1]],
+                          pos[0, p, v, _SHOULDERS[0]] - pos[0, p, v, _SHOULDERS[1]])
+    across_z = _pair_mean(pos[2, p, v, _HIPS[0]] - pos[2, p, v, _HIPS[1]],
+                          pos[2, p, v, _SHOULDERS[0]] - pos[2, p, v, _SHOULDERS[1]])
+    # (x, z) -> (-z, x): from the line across the body to where it faces.
+    facing_x, facing_z = -across_z, across_x
+    facing_m = math.sqrt(facing_x * facing_x + facing_z * facing_z)
+    toes_m = math.sqrt(toes_x * toes_x + toes_z * toes_z)
+    walk_x, walk_z = velocity[p, 0], velocity[p, 2]
+    walk_m = math.sqrt(walk_x * walk_x + walk_z * walk_z)
+    cues = np.full(4, np.nan)
+    # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
+    # faces.
+    if facing_m * toes_m > 1e-9:
+        cues[0] = (facing_x * toes_x + facing_z * toes_z) / (facing_m * toes_m)
+    if facing_m * walk_m > 1e-9 and walk_m > _WALK_CUE_M_S:
+        cues[1] = (facing_x * walk_x + facing_z * walk_z) / (facing_m * walk_m)
+    # The previous pose counts least, since it carries any earlier mistake forward, unless it comes from
+    # other views: the limbs' mean distance from it as labelled, against with left and right exchanged.
+    as_is, swapped = _mean_distances(pos, predicted, p, v)
+    cues[2] = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
+    # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
+    # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
+    if facing_m > 1e-9:
+        forward = _pair_mean(_knee_forward(pos, p, v, 0, facing_x, facing_z),
+                             _knee_forward(pos, p, v, 1, facing_x, facing_z))
+        cues[3] = forward / (facing_m * _KNEE_BEND_M)
+    total = weights = 0.0
+    for i in range(4):
+        if not math.isnan(cues[i]):
+            weight = _JOINING_WEIGHT if i == 2 and joining else _CUE_WEIGHTS[i]
+            total += min(max(cues[i], -1.0), 1.0) * weight
+            weights += weight
+    # Where no cue is known, nothing weighs and the evidence is 0.
+    return total / max(weights, 1e-9)
+
+
+@numba.njit(cache=True)
+def _knee_forward(pos, p, v, side, facing_x, facing_z):
+    """How far the knee of one side lies in front of the point halfway from its hip to its ankle."""
+    knee, hip, ankle = _KNEES[side], _HIPS[side], _ANKLES[side]
+    bent_x = pos[0, p, v, knee] - 0.5 * (pos[0, p, v, hip] + pos[0, p, v, ankle])
+    bent_z = pos[2, p, v, knee] - 0.5 * (pos[2, p, v, hip] + pos[2, p, v, ankle])
+    return bent_x * facing_x + bent_z * facing_z
+
+
+@numba.njit(cache=True)
+def _mean_distances(pos, predicted, p, v):
+    """The mean distance of view v's limbs of person p from the predicted pose's, as labelled and with
+    left and right exchanged; NaN where none is known."""
+    as_is = swapped = 0.0
+    n_as_is = n_swapped = 0
+    for i in range(_LIMBS.size):
+        expected = _LIMBS[i]
+        d = _distance(pos, p, v, _LIMBS[i], predicted[0, p, expected], predicted[1, p, expected],
+                      predicted[2, p, expected])
+        if not math.isnan(d):
+            as_is += d
+            n_as_is += 1
+        d = _distance(pos, p, v, _LIMBS_SWAPPED[i], predicted[0, p, expected], predicted[1, p, expected],
+                      predicted[2, p, expected])
+        if not math.isnan(d):
+            swapped += d
+            n_swapped += 1
+    if n_as_is == 0 or n_swapped == 0:
+        return math.nan, math.nan
+    return as_is / n_as_is, swapped / n_swapped
+
+
+@numba.njit(cache=True)
+def _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh):
+    """Whether view v's limbs of person p match its previous labelling (table row r) far better with left
+    and right exchanged (jumped), or far better as labelled (steady); neither when unclear or fresh."""
+    if fresh:
+        return False, False
+    as_is = swapped = 0.0
+    count = 0
+    for i in range(_LIMBS.size):
+        labelled, exchanged = _LIMBS[i], _LIMBS_SWAPPED[i]
+        x, y, z = limbs[r, 0, i], limbs[r, 1, i], limbs[r, 2, i]
+        d_as_is = _squared_distance(pos, p, v, labelled, x, y, z)
+        d_swapped = _squared_distance(pos, p, v, exchanged, x, y, z)
+        if math.isnan(d_as_is) or math.isnan(d_swapped):
+            continue
+        # Each difference over its noise variance (relative to the sensor's noise at that depth, which
+        # cancels in the comparison): near a sensor's range limit inferred joints are noise mostly, and
+        # weighed by their noise the seen joints tell a jump from noise even there.
+        as_is += d_as_is / ((_INFERRED_VARIANCE if confidence[p, v, labelled] < 1.0 else 1.0) + limb_noise[r, i])
+        swapped += d_swapped / ((_INFERRED_VARIANCE if confidence[p, v, exchanged] < 1.0 else 1.0)
+                                + limb_noise[r, i])
+        count += 1
+    if count < _JUMP_MIN_JOINTS:
+        return False, False
+    return swapped < _JUMP_RATIO * as_is, as_is < _JUMP_RATIO * swapped
+
+
+@numba.njit(cache=True)
+def _squared_distance(pos, p, v, joint, x, y, z):
+    dx, dy, dz = pos[0, p, v, joint] - x, pos[1, p, v, joint] - y, pos[2, p, v, joint] - z
+    # x, z, then y: the order the fusion's array code sums the axes in, so that both agree to the bit.
+    return dx * dx + dz * dz + dy * dy
+
+
+@numba.njit(cache=True)
+def _distance(pos, p, v, joint, x, y, z):
+    return math.sqrt(_squared_distance(pos, p, v, joint, x, y, z))
