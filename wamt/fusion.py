@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quaternion
+from .joint_fusion import fuse_joints
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from .kinematics import depths
 from .merge import Merged, Views
@@ -52,12 +53,6 @@ _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
-# Noise assumed for a view with no sensor model (a node below), metres per axis.
-_UNKNOWN_NOISE_M = 0.03
-# Fixed per-joint offsets of skeleton trackers (metres per axis): they do not average out over time,
-# only across views, so they bound how close to a view a good fused pose can be expected to lie.
-_TRACKER_OFFSET_M = 0.025
-_INFERRED_NOISE_FACTOR = 3.0
 _MAX_SPEED_M_S = 4.0
 
 
@@ -167,23 +162,11 @@ class WamtFusion:
             as_given = pos.transpose(1, 2, 3, 0)
             self._refiner.learn(as_given, pconf >= 1.0, views.view_cells)
             self._refiner.correct(as_given, views.view_cells, out=as_given)
-        if s.time_align:
-            _align(pos, views.view_times, now, velocity)
-        seen = pconf > 0
-        variance = _variance(views, pos, pconf, seen, s.quality_weights)
-        # Unseen joints as zeros: they weigh nothing in the sums below, but NaN times nothing is NaN.
-        np.copyto(pos, 0.0, where=~seen)
-        inverse = 1.0 / variance
-        keep = seen
-        if s.reject_outliers:
-            keep = _consistent(pos, variance, inverse, predicted, seen, s.outlier_sigmas)
-            inverse = inverse * keep
-        fused, fused_var = _weighted_mean(pos, inverse)
-        # Confidences, weights and inverse variances are finite and not negative: masks multiply them.
-        fused_conf = (pconf * keep).max(axis=1, initial=0.0)
-        count = (views.weights * keep).sum(axis=1)
-        fused_rot, fused_rconf = _mean_rotations(rotations, rconf, keep, inverse)
-        measured = _by_point(fused)
+        joints = fuse_joints(views, pos, rotations, pconf, rconf, velocity, predicted, now,
+                             time_align=s.time_align, quality_weights=s.quality_weights,
+                             reject_outliers=s.reject_outliers, outlier_sigmas=s.outlier_sigmas)
+        measured, fused_var, fused_conf = joints.positions, joints.variance, joints.confidence
+        fused_rot, fused_rconf, count = joints.rotations, joints.rotation_confidence, joints.weight
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
             measured, fused_conf, fused_var = _complete(
@@ -317,44 +300,6 @@ def _by_axis(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a.transpose(a.ndim - 1, *range(a.ndim - 1)))
 
 
-def _by_point(a: np.ndarray) -> np.ndarray:
-    """(k, ...) component-major -> a copy (..., k)."""
-    return np.ascontiguousarray(a.transpose(*range(1, a.ndim), 0))
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    """Length of component-major vectors (k, ...)."""
-    return np.sqrt(_dot(v, v))
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product of component-major vectors (k, ...), k = 2 to 4. One plane at a time, so that large
-    arrays stay in the cache; even and odd components apart first, the order np.einsum sums a contiguous
-    (..., k) axis in, so that results agree with those of points (..., k) to the bit."""
-    even = a[0] * b[0]
-    if len(a) > 2:
-        even += a[2] * b[2]
-    odd = a[1] * b[1]
-    if len(a) > 3:
-        odd += a[3] * b[3]
-    even += odd
-    return even
-
-
-def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance between component-major points a and b (3, ...), summed as :func:`_dot` sums."""
-    total = _squared_distance(a, b)
-    return np.sqrt(total, out=total)
-
-
-def _squared_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Squared distance between component-major points a and b (3, ...)."""
-    total = np.square(a[0] - b[0])
-    total += np.square(a[2] - b[2])
-    total += np.square(a[1] - b[1])
-    return total
-
-
 def _unmirror(
     mirrored: tuple[np.ndarray, np.ndarray], pos: np.ndarray, rot: np.ndarray, pconf: np.ndarray,
     rconf: np.ndarray
@@ -370,105 +315,6 @@ def _unmirror(
     pconf[person, view] = pconf[person, view][:, MIRROR]
     rconf[person, view] = rconf[person, view][:, MIRROR]
     return rot, pconf, rconf
-
-
-def _align(pos: np.ndarray, times: np.ndarray, now: float, velocity: np.ndarray) -> None:
-    """Move each view (3, people, views, joints) forward to ``now`` along the person's fused velocity
-    (people, 3) (at most 0.2 s), in place."""
-    age = np.minimum(np.maximum(now - times, 0.0), 0.2)
-    pos += velocity.T[:, :, None, None] * age[:, None]
-
-
-def _variance(views: Views, pos: np.ndarray, conf: np.ndarray, seen: np.ndarray, quality: bool) -> np.ndarray:
-    """(people, views, joints) expected variance per axis of each view's joint (3, people, views, joints),
-    metres squared; infinite where unseen."""
-    if not quality:
-        return np.where(seen, _UNKNOWN_NOISE_M**2 / np.maximum(conf, 1e-3), np.inf)
-    offset = pos - views.sensor_positions.T[:, None, :, None]
-    depth_squared = _dot(offset, offset)
-    cos_axis = _dot(offset, views.sensor_axes.T[:, None, :, None])
-    cos_axis /= np.maximum(np.sqrt(depth_squared), 1e-6)
-    sigma = views.noise_m[:, None] + views.noise_per_m2[:, None] * depth_squared
-    # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse:
-    # the noise grows by 1 + 2 (1 - cos), cos clipped to [0, 1].
-    np.minimum(np.maximum(cos_axis, 0.0, out=cos_axis), 1.0, out=cos_axis)
-    cos_axis *= -2.0
-    cos_axis += 3.0
-    sigma *= cos_axis
-    sigma = np.where(np.isfinite(sigma), sigma, _UNKNOWN_NOISE_M)
-    sigma *= np.where(conf < 1.0, _INFERRED_NOISE_FACTOR, 1.0)
-    variance = np.square(sigma, out=sigma)
-    variance += _TRACKER_OFFSET_M**2
-    variance /= np.maximum(views.weights, 1e-9)
-    np.copyto(variance, np.inf, where=~seen)
-    return variance
-
-
-def _consistent(
-    pos: np.ndarray, var: np.ndarray, inverse: np.ndarray, predicted: np.ndarray, seen: np.ndarray,
-    sigmas: float
-) -> np.ndarray:
-    """(people, views, joints) bool: seen views close enough to the prediction (all, where no view is).
-
-    pos: (3, people, views, joints), zero where unseen; var and its inverse, (people, views, joints);
-    predicted: (3, people, joints), NaN where unknown."""
-    reference = predicted
-    unknown = ~np.isfinite(predicted)
-    if unknown.any():
-        # Without a prediction, the views' mean is the best guess of where they should agree.
-        reference = np.where(unknown, _weighted_mean(pos, inverse)[0], predicted)
-    gate = var + 0.05**2
-    gate *= 3.0
-    gate = np.sqrt(gate, out=gate)
-    gate *= sigmas
-    close = seen & (_distance(pos, reference[:, :, None]) <= gate)
-    agreed = close.any(axis=1, keepdims=True)
-    return close if agreed.all() else close | (~agreed & seen)
-
-
-def _weighted_mean(pos: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over views of pos (3, people, views, joints), zero where unweighed, by inverse-variance weights
-    (people, views, joints): (3, people, joints) metres, NaN where nothing weighs, and its variance
-    (people, joints), infinite there."""
-    total = weights.sum(axis=1)
-    weighed = total > 0
-    mean = np.full((3, *total.shape), np.nan)
-    np.divide(np.einsum("pvj,kpvj->kpj", weights, pos), total, out=mean, where=weighed)
-    return mean, np.divide(1.0, total, out=np.full(total.shape, np.inf), where=weighed)
-
-
-def _mean_rotations(
-    rot: np.ndarray, conf: np.ndarray, keep: np.ndarray, weights: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted quaternion mean over views (signs aligned to the most trusted view), and confidence.
-
-    rot: (people, views, joints, 4); conf, keep and the positions' weights: (people, views, joints)."""
-    n_people, n_views, n_joints = keep.shape
-    if n_views == 0:
-        return np.full((n_people, n_joints, 4), np.nan), np.zeros((n_people, n_joints))
-    usable = keep & (conf > 0)
-    q = _by_axis(rot)
-    np.copyto(q, 0.0, where=~usable)
-    total = _aligned_sum(q, weights * usable)
-    if not np.isfinite(total).all():
-        # A rotation missing where its confidence says it is there: left out.
-        usable &= np.isfinite(q).all(axis=0)
-        np.copyto(q, 0.0, where=~usable)
-        total = _aligned_sum(q, weights * usable)
-    norm = _norm(total)
-    np.divide(total, norm, out=total, where=norm > 1e-9)
-    total[:, norm <= 1e-9] = np.nan
-    return _by_point(total), (conf * usable).max(axis=1)
-
-
-def _aligned_sum(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """(4, people, joints) weighted sum over views of quaternions (4, people, views, joints), each on the
-    side of the most trusted view's."""
-    n_people, _, n_joints = weights.shape
-    anchor = q[:, np.arange(n_people)[:, None], np.argmax(weights, axis=1), np.arange(n_joints)]
-    # q and -q are the same rotation: weigh each view's value on the anchor's side.
-    weights = np.where(_dot(q, anchor[:, :, None]) < 0, -weights, weights)
-    return np.einsum("pvj,kpvj->kpj", weights, q)
 
 
 # Bone ends as a (bones, joints) matrix: a bone's shift moves its parent by +1 and its child by -1 of it.
