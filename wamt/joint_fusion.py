@@ -77,132 +77,151 @@ def _fuse(pos, rot, pconf, rconf, weights, ages, velocity, predicted, sensor_pos
           noise_m, noise_per_m2, quality, reject, sigmas,
           out_pos, out_var, out_conf, out_weight, out_rot, out_rconf):
     n_people, n_views, n_joints = pconf.shape
-    # One joint's views at a time: its aligned position (3, views) and inverse variance (views,).
-    xyz = np.zeros((3, n_views))
-    inverse = np.zeros(n_views)
-    variance = np.zeros(n_views)
-    keep = np.zeros(n_views, dtype=np.bool_)
-    close = np.zeros(n_views, dtype=np.bool_)
-    reference, mean = np.zeros(3), np.zeros(3)
+    # One person at a time, joints innermost (contiguous in memory). Unseen joints are zeros: they weigh
+    # nothing in the sums, but NaN times nothing is NaN.
+    xyz = np.empty((3, n_views, n_joints))
+    variance = np.empty((n_views, n_joints))
+    inverse = np.empty((n_views, n_joints))
+    keep = np.empty((n_views, n_joints), dtype=np.bool_)
+    close = np.empty((n_views, n_joints), dtype=np.bool_)
+    reference = np.empty((3, n_joints))
+    total = np.empty(n_joints)
     for p in range(n_people):
-        for j in range(n_joints):
-            for v in range(n_views):
-                if pconf[p, v, j] > 0:
-                    for axis in range(3):
-                        xyz[axis, v] = pos[axis, p, v, j] + velocity[p, axis] * ages[v]
-                    variance[v] = _variance(xyz[:, v], pconf[p, v, j], weights[p, v, j], sensor_positions[v],
-                                            sensor_axes[v], noise_m[v], noise_per_m2[v], quality)
-                    inverse[v] = 1.0 / variance[v]
-                    keep[v] = True
-                else:
-                    # Unseen joints as zeros: they weigh nothing in the sums, but NaN times nothing is NaN.
-                    xyz[:, v] = 0.0
-                    variance[v] = math.inf
-                    inverse[v] = 0.0
-                    keep[v] = False
-            if reject:
+        _view_variances(pos, pconf, weights, velocity, ages, sensor_positions, sensor_axes, noise_m,
+                        noise_per_m2, quality, p, xyz, variance, inverse, keep)
+        if reject:
+            reference[:] = predicted[:, p]
+            # Without a prediction, the views' mean is the best guess of where they should agree.
+            if not np.isfinite(reference).all():
+                _weighted_mean(xyz, inverse, out_pos[p].T, total)
                 for axis in range(3):
-                    reference[axis] = predicted[axis, p, j]
-                # Without a prediction, the views' mean is the best guess of where they should agree.
-                if not (math.isfinite(reference[0]) and math.isfinite(reference[1])
-                        and math.isfinite(reference[2])):
-                    _weighted_mean(xyz, inverse, mean)
-                    for axis in range(3):
-                        if not math.isfinite(reference[axis]):
-                            reference[axis] = mean[axis]
-                _reject_outliers(xyz, variance, reference, sigmas, keep, close)
-                for v in range(n_views):
-                    inverse[v] *= keep[v]
-            total = _weighted_mean(xyz, inverse, out_pos[p, j])
-            out_var[p, j] = 1.0 / total if total > 0 else math.inf
-            # Confidences, weights and inverse variances are finite and not negative.
-            best = count = 0.0
+                    for j in range(n_joints):
+                        if not math.isfinite(reference[axis, j]):
+                            reference[axis, j] = out_pos[p, j, axis]
+            _reject_outliers(xyz, variance, reference, sigmas, keep, close)
             for v in range(n_views):
-                if keep[v]:
-                    best = max(best, pconf[p, v, j])
-                    count += weights[p, v, j]
-            out_conf[p, j], out_weight[p, j] = best, count
-            out_rconf[p, j] = _mean_rotation(rot, rconf, keep, inverse, p, j, close, out_rot[p, j])
+                for j in range(n_joints):
+                    inverse[v, j] *= keep[v, j]
+        _weighted_mean(xyz, inverse, out_pos[p].T, total)
+        for j in range(n_joints):
+            out_var[p, j] = 1.0 / total[j] if total[j] > 0 else math.inf
+            out_conf[p, j] = out_weight[p, j] = 0.0
+        # Confidences, weights and inverse variances are finite and not negative.
+        for v in range(n_views):
+            for j in range(n_joints):
+                if keep[v, j]:
+                    out_conf[p, j] = max(out_conf[p, j], pconf[p, v, j])
+                    out_weight[p, j] += weights[p, v, j]
+        _mean_rotations(rot[p], rconf[p], keep, inverse, close, out_rot[p], out_rconf[p])
 
 
 @numba.njit(cache=True)
-def _variance(xyz, conf, weight, sensor, axis, noise_m, noise_per_m2, quality):
-    """Expected variance per axis of a view's joint at xyz (3,), metres squared."""
-    if not quality:
-        return _UNKNOWN_NOISE_M**2 / max(conf, 1e-3)
-    ox, oy, oz = xyz[0] - sensor[0], xyz[1] - sensor[1], xyz[2] - sensor[2]
-    depth_squared = ox * ox + oz * oz + oy * oy
-    cos_axis = (ox * axis[0] + oz * axis[2] + oy * axis[1]) / max(math.sqrt(depth_squared), 1e-6)
-    sigma = noise_m + noise_per_m2 * depth_squared
-    # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are worse:
-    # the noise grows by 1 + 2 (1 - cos), cos clipped to [0, 1].
-    sigma *= min(max(cos_axis, 0.0), 1.0) * -2.0 + 3.0
-    if not math.isfinite(sigma):
-        sigma = _UNKNOWN_NOISE_M
-    if conf < 1.0:
-        sigma *= _INFERRED_NOISE_FACTOR
-    return (sigma * sigma + _TRACKER_OFFSET_M**2) / max(weight, 1e-9)
+def _view_variances(pos, conf, weights, velocity, ages, sensors, axes, noise_m, noise_per_m2, quality, p,
+                    xyz, variance, inverse, seen):
+    """Person p's joints as each view sees them (pos (3, people, views, joints)), brought forward by the
+    view's age at the person's velocity into xyz (3, views, joints), zero where unseen; their expected
+    variance per axis, metres squared (infinite where unseen), its inverse, and whether each is seen
+    (conf > 0), all (views, joints). Indexed element by element: array slices in inner loops cost
+    reference counting."""
+    n_views, n_joints = seen.shape
+    for v in range(n_views):
+        age = ages[v]
+        for j in range(n_joints):
+            x = pos[0, p, v, j] + velocity[p, 0] * age
+            y = pos[1, p, v, j] + velocity[p, 1] * age
+            z = pos[2, p, v, j] + velocity[p, 2] * age
+            if quality:
+                ox, oy, oz = x - sensors[v, 0], y - sensors[v, 1], z - sensors[v, 2]
+                depth_squared = ox * ox + oz * oz + oy * oy
+                along = ox * axes[v, 0] + oz * axes[v, 2] + oy * axes[v, 1]
+                cos_axis = along / max(math.sqrt(depth_squared), 1e-6)
+                sigma = noise_m[v] + noise_per_m2[v] * depth_squared
+                # Joints far off the sensor's axis sit near the edge of the depth image, where trackers are
+                # worse: the noise grows by 1 + 2 (1 - cos), cos clipped to [0, 1].
+                sigma *= min(max(cos_axis, 0.0), 1.0) * -2.0 + 3.0
+                sigma = sigma if math.isfinite(sigma) else _UNKNOWN_NOISE_M
+                sigma *= _INFERRED_NOISE_FACTOR if conf[p, v, j] < 1.0 else 1.0
+                var = (sigma * sigma + _TRACKER_OFFSET_M**2) / max(weights[p, v, j], 1e-9)
+            else:
+                var = _UNKNOWN_NOISE_M**2 / max(conf[p, v, j], 1e-3)
+            is_seen = conf[p, v, j] > 0
+            seen[v, j] = is_seen
+            xyz[0, v, j] = x if is_seen else 0.0
+            xyz[1, v, j] = y if is_seen else 0.0
+            xyz[2, v, j] = z if is_seen else 0.0
+            variance[v, j] = var if is_seen else math.inf
+            inverse[v, j] = 1.0 / var if is_seen else 0.0
 
 
 @numba.njit(cache=True)
 def _reject_outliers(xyz, variance, reference, sigmas, keep, close):
-    """Keep the seen views within ``sigmas`` of their spread from the reference point, or all of them when
-    none is; close: (views,) room to work."""
-    any_close = False
-    for v in range(keep.size):
-        close[v] = False
-        if keep[v]:
-            dx, dy, dz = xyz[0, v] - reference[0], xyz[1, v] - reference[1], xyz[2, v] - reference[2]
-            # The distance over three axes of the view's variance and the slack.
-            close[v] = math.sqrt(dx * dx + dz * dz + dy * dy) <= math.sqrt(
-                (variance[v] + _GATE_SLACK_M**2) * 3.0) * sigmas
-            any_close |= close[v]
-    if any_close:
-        keep[:] = close
-
-
-@numba.njit(cache=True)
-def _weighted_mean(xyz, weights, mean):
-    """The mean of xyz (3, views) by weights (views,) into mean (3,), NaN where nothing weighs; returns the
-    weights' sum."""
-    total = 0.0
-    for v in range(weights.size):
-        total += weights[v]
-    for axis in range(3):
-        weighed = 0.0
-        for v in range(weights.size):
-            weighed += weights[v] * xyz[axis, v]
-        mean[axis] = weighed / total if total > 0 else math.nan
-    return total
-
-
-@numba.njit(cache=True)
-def _mean_rotation(rot, rconf, keep, weights, p, j, usable, out):
-    """Weighted quaternion mean of joint j of person p over the kept views into out (4,), NaN where no
-    rotation is usable, with signs aligned to the most trusted view's; returns its confidence. usable:
-    (views,) room to work."""
-    n_views = keep.size
-    anchor = -1
-    confidence = 0.0
+    """Keep the seen views (keep, (views, joints)) within ``sigmas`` of their spread from the reference
+    point (3, joints), or all of them where none is; close: (views, joints) room to work."""
+    n_views, n_joints = keep.shape
     for v in range(n_views):
-        q = rot[p, v, j]
-        # A rotation missing where its confidence says it is there is left out.
-        usable[v] = keep[v] and rconf[p, v, j] > 0 and math.isfinite(q[0] + q[1] + q[2] + q[3])
-        if usable[v]:
-            confidence = max(confidence, rconf[p, v, j])
-            if anchor < 0 or weights[v] > weights[anchor]:
-                anchor = v
+        for j in range(n_joints):
+            dx = xyz[0, v, j] - reference[0, j]
+            dy = xyz[1, v, j] - reference[1, j]
+            dz = xyz[2, v, j] - reference[2, j]
+            # The distance over three axes of the view's variance and the slack.
+            gate = math.sqrt((variance[v, j] + _GATE_SLACK_M**2) * 3.0) * sigmas
+            close[v, j] = keep[v, j] and math.sqrt(dx * dx + dz * dz + dy * dy) <= gate
+    for j in range(n_joints):
+        agreed = False
+        for v in range(n_views):
+            agreed |= close[v, j]
+        if agreed:
+            for v in range(n_views):
+                keep[v, j] = close[v, j]
+
+
+@numba.njit(cache=True)
+def _weighted_mean(xyz, weights, mean, total):
+    """The mean over views of xyz (3, views, joints) by weights (views, joints) into mean (3, joints), NaN
+    where nothing weighs, and the weights' sum into total (joints,)."""
+    n_views, n_joints = weights.shape
+    total[:] = 0.0
+    mean[:] = 0.0
+    for v in range(n_views):
+        for j in range(n_joints):
+            total[j] += weights[v, j]
+            for axis in range(3):
+                mean[axis, j] += weights[v, j] * xyz[axis, v, j]
+    for j in range(n_joints):
+        for axis in range(3):
+            mean[axis, j] = mean[axis, j] / total[j] if total[j] > 0 else math.nan
+
+
+@numba.njit(cache=True)
+def _mean_rotations(rot, rconf, keep, weights, usable, out, out_conf):
+    """Weighted quaternion mean over the kept views (rot (views, joints, 4)) into out (joints, 4), NaN where
+    no rotation is usable, with signs aligned to the most trusted view's, and its confidence into out_conf
+    (joints,); usable: (views, joints) room to work."""
+    n_views, n_joints = keep.shape
+    anchor = np.full(n_joints, -1)
+    out_conf[:] = 0.0
+    for v in range(n_views):
+        for j in range(n_joints):
+            # A rotation missing where its confidence says it is there is left out.
+            usable[v, j] = keep[v, j] and rconf[v, j] > 0 and math.isfinite(
+                rot[v, j, 0] + rot[v, j, 1] + rot[v, j, 2] + rot[v, j, 3])
+            if usable[v, j]:
+                out_conf[j] = max(out_conf[j], rconf[v, j])
+                if anchor[j] < 0 or weights[v, j] > weights[anchor[j], j]:
+                    anchor[j] = v
     out[:] = 0.0
     for v in range(n_views):
-        if usable[v] and weights[v] > 0:
-            q, a = rot[p, v, j], rot[p, anchor, j]
-            # q and -q are the same rotation: weigh each view's value on the anchor's side.
-            side = -weights[v] if (q[0] * a[0] + q[2] * a[2]) + (q[1] * a[1] + q[3] * a[3]) < 0 else weights[v]
-            for c in range(4):
-                out[c] += side * q[c]
-    norm = math.sqrt((out[0] * out[0] + out[2] * out[2]) + (out[1] * out[1] + out[3] * out[3]))
-    if norm > 1e-9:
-        out /= norm
-    else:
-        out[:] = np.nan
-    return confidence
+        for j in range(n_joints):
+            if usable[v, j] and weights[v, j] > 0:
+                a = anchor[j]
+                # q and -q are the same rotation: weigh each view's value on the anchor's side.
+                dot = ((rot[v, j, 0] * rot[a, j, 0] + rot[v, j, 2] * rot[a, j, 2])
+                       + (rot[v, j, 1] * rot[a, j, 1] + rot[v, j, 3] * rot[a, j, 3]))
+                side = -weights[v, j] if dot < 0 else weights[v, j]
+                for c in range(4):
+                    out[j, c] += side * rot[v, j, c]
+    for j in range(n_joints):
+        norm = math.sqrt((out[j, 0] * out[j, 0] + out[j, 2] * out[j, 2])
+                         + (out[j, 1] * out[j, 1] + out[j, 3] * out[j, 3]))
+        for c in range(4):
+            out[j, c] = out[j, c] / norm if norm > 1e-9 else math.nan

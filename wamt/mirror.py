@@ -171,29 +171,31 @@ def _evidence(pos, predicted, velocity, p, v, joining):
     toes_m = math.sqrt(toes_x * toes_x + toes_z * toes_z)
     walk_x, walk_z = velocity[p, 0], velocity[p, 2]
     walk_m = math.sqrt(walk_x * walk_x + walk_z * walk_z)
-    cues = np.full(4, np.nan)
+    toes = walk = previous = knees = math.nan
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
     # faces.
     if facing_m * toes_m > 1e-9:
-        cues[0] = (facing_x * toes_x + facing_z * toes_z) / (facing_m * toes_m)
+        toes = (facing_x * toes_x + facing_z * toes_z) / (facing_m * toes_m)
     if facing_m * walk_m > 1e-9 and walk_m > _WALK_CUE_M_S:
-        cues[1] = (facing_x * walk_x + facing_z * walk_z) / (facing_m * walk_m)
+        walk = (facing_x * walk_x + facing_z * walk_z) / (facing_m * walk_m)
     # The previous pose counts least, since it carries any earlier mistake forward, unless it comes from
     # other views: the limbs' mean distance from it as labelled, against with left and right exchanged.
     as_is, swapped = _mean_distances(pos, predicted, p, v)
-    cues[2] = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
+    previous = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
     # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
     # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
     if facing_m > 1e-9:
         forward = _pair_mean(_knee_forward(pos, p, v, 0, facing_x, facing_z),
                              _knee_forward(pos, p, v, 1, facing_x, facing_z))
-        cues[3] = forward / (facing_m * _KNEE_BEND_M)
+        knees = forward / (facing_m * _KNEE_BEND_M)
+    cues = (toes, walk, previous, knees)
+    cue_weights = (_CUE_WEIGHTS[0], _CUE_WEIGHTS[1], _JOINING_WEIGHT if joining else _CUE_WEIGHTS[2],
+                   _CUE_WEIGHTS[3])
     total = weights = 0.0
     for i in range(4):
         if not math.isnan(cues[i]):
-            weight = _JOINING_WEIGHT if i == 2 and joining else _CUE_WEIGHTS[i]
-            total += min(max(cues[i], -1.0), 1.0) * weight
-            weights += weight
+            total += min(max(cues[i], -1.0), 1.0) * cue_weights[i]
+            weights += cue_weights[i]
     # Where no cue is known, nothing weighs and the evidence is 0.
     return total / max(weights, 1e-9)
 
