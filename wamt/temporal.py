@@ -10,9 +10,11 @@ was found again somewhere new, and smoothing towards it would only lag.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 
 from .errors import ConfigError
@@ -80,42 +82,64 @@ class KalmanFilter:
         self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 0.0)
-        position = tracks.position + tracks.velocity * dt[:, None, None]
-        p00, p01, p11 = _propagate(tracks.covariance, dt, self.acceleration_m_s2**2)
-        seen = np.isfinite(measured).all(axis=-1) & np.isfinite(variance)
-        residual = measured - position
-        # The norm as np.linalg.norm takes it, without its checks. Further off, a joint starts afresh.
-        correct = seen & (np.sqrt((residual * residual).sum(axis=-1)) <= RESET_M)
-        fresh = seen ^ correct
-        var = np.where(seen, variance, 1.0)
-        innovation = p00 + var
-        # The gains where a measurement corrects the joint; zero leaves the rest as predicted.
-        gain_p, gain_v = p00 / innovation * correct, p01 / innovation * correct
-        residual = np.where(correct[..., None], residual, 0.0)
-        position += gain_p[..., None] * residual
-        velocity = tracks.velocity + gain_v[..., None] * residual
-        # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
-        c01 = p01 - gain_p * p01
-        covariance = np.stack((p00 - gain_p * p00, c01, c01, p11 - gain_v * p01), -1)
-        if fresh.any():
-            # A fresh joint starts from its measurement, knowing nothing of its velocity.
-            position[fresh], velocity[fresh] = measured[fresh], 0.0
-            covariance[fresh] = (0.0, 0.0, 0.0, 1.0)
-            covariance[fresh, 0] = var[fresh]
-        covariance = covariance.reshape(*covariance.shape[:-1], 2, 2)
-        updated = Tracks(position, velocity, tracks.unseen_s + dt[:, None], covariance)
-        return _settle(updated, seen, bridge_s)
+        q = self.acceleration_m_s2**2
+        out = Tracks(np.empty_like(tracks.position), np.empty_like(tracks.velocity),
+                     np.empty_like(tracks.unseen_s), np.empty_like(tracks.covariance))
+        predicted = np.empty(tracks.unseen_s.shape, dtype=bool)
+        # The noise a time step adds to the position's variance, per person (numpy's dt**3 is not quite
+        # dt * dt * dt).
+        _kalman(tracks.position, tracks.velocity, tracks.unseen_s, tracks.covariance, measured, variance, dt,
+                q * dt**3 / 3.0, q, bridge_s, out.position, out.velocity, out.unseen_s, out.covariance, predicted)
+        return out, predicted
 
 
-def _propagate(covariance: np.ndarray, dt: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """F P F^T + Q for F = [[1, dt], [0, 1]]: the covariance's (P, J) entries 00, 01 and 11."""
-    dt = dt[:, None]
-    c00, c01, c11 = covariance[..., 0, 0], covariance[..., 0, 1], covariance[..., 1, 1]
-    squared = dt * dt
-    p00 = c00 + 2.0 * dt * c01 + squared * c11 + q * dt**3 / 3.0
-    p01 = c01 + dt * c11 + q * squared / 2.0
-    p11 = c11 + q * dt
-    return p00, p01, p11
+@numba.njit(cache=True)
+def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_position, q, bridge_s,
+            out_position, out_velocity, out_unseen_s, out_covariance, predicted):
+    """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the
+    measurement where there is one, restarted where it is further than RESET_M off, given up where unseen
+    for longer than bridge_s; predicted (P, J) says where the value is a prediction. Element by element:
+    a joint takes a few dozen scalar steps."""
+    n_people, n_joints = unseen_s.shape
+    for p in range(n_people):
+        step = dt[p]
+        squared = step * step
+        for j in range(n_joints):
+            # F P F^T + Q for F = [[1, dt], [0, 1]].
+            c00, c01, c11 = covariance[p, j, 0, 0], covariance[p, j, 0, 1], covariance[p, j, 1, 1]
+            p00 = c00 + 2.0 * step * c01 + squared * c11 + q_position[p]
+            p01 = c01 + step * c11 + q * squared / 2.0
+            p11 = c11 + q * step
+            x = position[p, j, 0] + velocity[p, j, 0] * step
+            y = position[p, j, 1] + velocity[p, j, 1] * step
+            z = position[p, j, 2] + velocity[p, j, 2] * step
+            mx, my, mz, var = measured[p, j, 0], measured[p, j, 1], measured[p, j, 2], variance[p, j]
+            seen = math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz) and math.isfinite(var)
+            rx, ry, rz = mx - x, my - y, mz - z
+            # Further off, a joint starts afresh.
+            correct = seen and math.sqrt(rx * rx + ry * ry + rz * rz) <= RESET_M
+            unseen = 0.0 if seen else unseen_s[p, j] + step
+            lost = unseen > bridge_s
+            out_unseen_s[p, j] = unseen
+            predicted[p, j] = not seen and not lost
+            vx, vy, vz = velocity[p, j, 0], velocity[p, j, 1], velocity[p, j, 2]
+            if correct:
+                innovation = p00 + var
+                gain_p, gain_v = p00 / innovation, p01 / innovation
+                x, y, z = x + gain_p * rx, y + gain_p * ry, z + gain_p * rz
+                vx, vy, vz = vx + gain_v * rx, vy + gain_v * ry, vz + gain_v * rz
+                # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
+                p00, p01, p11 = p00 - gain_p * p00, p01 - gain_p * p01, p11 - gain_v * p01
+            elif seen:
+                # A fresh joint starts from its measurement, knowing nothing of its velocity.
+                x, y, z, vx, vy, vz = mx, my, mz, 0.0, 0.0, 0.0
+                p00, p01, p11 = var, 0.0, 1.0
+            elif lost:
+                x, y, z, vx, vy, vz = math.nan, math.nan, math.nan, 0.0, 0.0, 0.0
+            out_position[p, j, 0], out_position[p, j, 1], out_position[p, j, 2] = x, y, z
+            out_velocity[p, j, 0], out_velocity[p, j, 1], out_velocity[p, j, 2] = vx, vy, vz
+            out_covariance[p, j, 0, 0], out_covariance[p, j, 0, 1] = p00, p01
+            out_covariance[p, j, 1, 0], out_covariance[p, j, 1, 1] = p01, p11
 
 
 @dataclass(frozen=True)
