@@ -31,6 +31,7 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import quaternion
@@ -317,15 +318,6 @@ def _unmirror(
     return rot, pconf, rconf
 
 
-# Bone ends as a (bones, joints) matrix: a bone's shift moves its parent by +1 and its child by -1 of it.
-_INCIDENCE = np.zeros((_BONES, N_JOINTS))
-_INCIDENCE[np.arange(_BONES), _BONE_PARENT] = 1.0
-_INCIDENCE[np.arange(_BONES), _BONE_CHILD] = -1.0
-# Child less parent: each bone's vector.
-_BONE_VECTORS = -_INCIDENCE
-_ABS_INCIDENCE_T = np.abs(_INCIDENCE).T
-
-
 _DEPTH = depths(PARENTS)
 # The joints below the root, a level of the tree at a time: each level's parents are all in the levels before.
 _LEVELS = tuple(np.flatnonzero(_DEPTH == d) for d in range(1, int(_DEPTH.max()) + 1))
@@ -335,6 +327,8 @@ _REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
 # Each bone's direction in the rest pose, (bones, 3).
 _REST_DIRECTIONS = REST_OFFSETS_M[_BONE_CHILD] / _REST_LENGTHS_M[:, None]
 _COMPLETED_CONFIDENCE = 0.1
+# Rounds of moving bone ends towards the profile's lengths.
+_HOLD_ROUNDS = 3
 # A guessed joint's error: about a forearm's length. The rotation that places it may be an inferred
 # joint's, off by much, and the errors of guesses placed from guesses add up along the limb.
 _COMPLETED_NOISE_M = 0.3
@@ -374,27 +368,51 @@ def _complete(
             np.where(placed, _COMPLETED_NOISE_M**2, variance))
 
 
-def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray, iterations: int = 3) -> np.ndarray:
+def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Move the ends of every bone towards its profile length, half each, a few rounds at once.
 
     pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
-    n_people = pose.shape[0]
-    # Joint-major (joints, people * 3): each round is two plain matrix products for everyone at once.
-    joints = np.ascontiguousarray(pose.transpose(1, 0, 2)).reshape(N_JOINTS, 3 * n_people)
-    known = np.isfinite(joints)
-    # Unknown joints as zeros, so that the matrix products below do not spread NaN to other bones.
-    out = np.where(known, joints, 0.0)
-    known_joint = known[:, ::3]
-    valid = known_joint[_BONE_CHILD] & known_joint[_BONE_PARENT] & np.isfinite(lengths.T)
-    counts = np.maximum(_ABS_INCIDENCE_T @ valid, 1.0)
-    per_axis = np.repeat(counts, 3, axis=1)
-    target = np.where(valid, lengths.T, 0.0)
-    for _ in range(iterations):
-        bone = _BONE_VECTORS @ out
-        by_person = bone.reshape(_BONES, n_people, 3)
-        length = np.sqrt(np.einsum("bpk,bpk->bp", by_person, by_person))
-        stretch = np.where(valid & (length > 1e-6), 0.5 * (length - target) / np.maximum(length, 1e-6), 0.0)
-        by_person *= stretch[..., None]
-        out += (_INCIDENCE.T @ bone) / per_axis
-    out = np.where(known, out, np.nan)
-    return out.reshape(N_JOINTS, n_people, 3).transpose(1, 0, 2)
+    out = np.empty_like(pose)
+    _hold(pose, lengths, _BONE_PARENT, _BONE_CHILD, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _hold(pose, lengths, parents, children, out):
+    """Into out (people, joints, 3): each round moves every bone's two ends along it by half its error,
+    each joint by the mean of the moves its bones ask for, all bones from the same pose (Jacobi)."""
+    n_people, n_joints, _ = pose.shape
+    n_bones = parents.size
+    moved = np.zeros((n_joints, 3))
+    pulls = np.zeros(n_joints)
+    for p in range(n_people):
+        # Unknown joints (NaN) stay out, and no bone with an unknown end or length moves.
+        pulls[:] = 0.0
+        for b in range(n_bones):
+            if math.isfinite(pose[p, parents[b], 0] + pose[p, children[b], 0] + lengths[p, b]):
+                pulls[parents[b]] += 1.0
+                pulls[children[b]] += 1.0
+        out[p] = pose[p]
+        for _ in range(_HOLD_ROUNDS):
+            moved[:] = 0.0
+            for b in range(n_bones):
+                parent, child = parents[b], children[b]
+                if not math.isfinite(pose[p, parent, 0] + pose[p, child, 0] + lengths[p, b]):
+                    continue
+                dx = out[p, child, 0] - out[p, parent, 0]
+                dy = out[p, child, 1] - out[p, parent, 1]
+                dz = out[p, child, 2] - out[p, parent, 2]
+                length = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if length <= 1e-6:
+                    continue
+                stretch = 0.5 * (length - lengths[p, b]) / length
+                moved[parent, 0] += stretch * dx
+                moved[parent, 1] += stretch * dy
+                moved[parent, 2] += stretch * dz
+                moved[child, 0] -= stretch * dx
+                moved[child, 1] -= stretch * dy
+                moved[child, 2] -= stretch * dz
+            for j in range(n_joints):
+                if pulls[j] > 0:
+                    for axis in range(3):
+                        out[p, j, axis] += moved[j, axis] / pulls[j]
