@@ -15,11 +15,12 @@ forgotten after ``forget_after_s``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial.distance import cdist
 
 from .joints import joint_index
 from .pose import Sightings
@@ -49,16 +50,86 @@ _FAR = 1e6
 def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
     """(users, 3) metres from positions (users, joints, 3) and their confidence (users, joints): mean of
     the tracked core joints (all tracked joints if no core joint is)."""
-    core_ok = position_confidence[:, _CORE] > 0
-    total = np.where(core_ok[..., None], positions[:, _CORE], 0.0).sum(axis=1)
-    count = core_ok.sum(axis=1)
-    # Users without a core joint are rare: summing all joints of everyone would cost several times more.
-    if count.size and count.min() == 0:
-        bare = np.flatnonzero(count == 0)
-        all_ok = position_confidence[bare] > 0
-        total[bare] = np.where(all_ok[..., None], positions[bare], 0.0).sum(axis=1)
-        count[bare] = all_ok.sum(axis=1)
-    return total / np.maximum(count, 1)[:, None]
+    out = np.empty((positions.shape[0], 3))
+    _centres(positions, position_confidence, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _centres(positions, confidence, out):
+    all_joints = np.arange(positions.shape[1])
+    for u in range(positions.shape[0]):
+        if not _mean_of(positions, confidence, u, _CORE, out):
+            _mean_of(positions, confidence, u, all_joints, out)
+
+
+@numba.njit(cache=True)
+def _mean_of(positions, confidence, u, joints, out):
+    """Into out[u]: the mean of user u's tracked ones of ``joints`` (zero if none is); whether any is."""
+    count = 0
+    x = y = z = 0.0
+    for j in joints:
+        if confidence[u, j] > 0:
+            count += 1
+            x, y, z = x + positions[u, j, 0], y + positions[u, j, 1], z + positions[u, j, 2]
+    n = max(count, 1)
+    out[u, 0], out[u, 1], out[u, 2] = x / n, y / n, z / n
+    return count > 0
+
+
+@numba.njit(cache=True)
+def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested):
+    """Into cost (users, people): each user's distance from each person's predicted centre (less the
+    bonus for the person the user was paired with, kept[u]), _FAR beyond the person's gate; into rows
+    (users,): the nearest person within the gate, -1 for none; into contested (views,): the views where
+    two users are nearest to the same person."""
+    n_users, n_people = cost.shape
+    claimed = np.zeros((contested.size, n_people), dtype=np.bool_)
+    for u in range(n_users):
+        nearest, least = 0, math.inf
+        for k in range(n_people):
+            dx = centres[u, 0] - predicted[k, 0]
+            dy = centres[u, 1] - predicted[k, 1]
+            dz = centres[u, 2] - predicted[k, 2]
+            distance = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if kept[u] == k:
+                distance -= bonus
+            cost[u, k] = distance if distance <= gate[k] else _FAR
+            if cost[u, k] < least:
+                nearest, least = k, cost[u, k]
+        rows[u] = nearest if least < _FAR else -1
+        if rows[u] >= 0:
+            contested[view[u]] |= claimed[view[u], nearest]
+            claimed[view[u], nearest] = True
+
+
+@numba.njit(cache=True)
+def _move(rows, centres, now, max_speed_m_s, centre, velocity, last_seen, hits):
+    """Each person (table rows) to the mean of the centres (users, 3) of the users who are them (rows
+    (users,)), with a velocity smoothed from the step and bounded by max_speed_m_s; in place."""
+    counts = np.zeros(centre.shape[0], dtype=np.int64)
+    totals = np.zeros(centre.shape)
+    for u in range(rows.size):
+        counts[rows[u]] += 1
+        for axis in range(3):
+            totals[rows[u], axis] += centres[u, axis]
+    for k in range(counts.size):
+        if counts[k] == 0:
+            continue
+        x, y, z = totals[k, 0] / counts[k], totals[k, 1] / counts[k], totals[k, 2] / counts[k]
+        dt = now - last_seen[k]
+        if hits[k] > 0 and dt > 1e-3:
+            sx, sy, sz = (x - centre[k, 0]) / dt, (y - centre[k, 1]) / dt, (z - centre[k, 2]) / dt
+            speed = math.sqrt(sx * sx + sy * sy + sz * sz)
+            if speed > max_speed_m_s:
+                scale = max_speed_m_s / speed
+                sx, sy, sz = sx * scale, sy * scale, sz * scale
+            velocity[k, 0] = 0.7 * velocity[k, 0] + 0.3 * sx
+            velocity[k, 1] = 0.7 * velocity[k, 1] + 0.3 * sy
+            velocity[k, 2] = 0.7 * velocity[k, 2] + 0.3 * sz
+        centre[k, 0], centre[k, 1], centre[k, 2] = x, y, z
+        last_seen[k] = now
+        hits[k] += 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,25 +204,18 @@ class IdentityTracker:
         # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
         horizon = np.minimum(np.maximum(unseen, 0.0), self.params.lost_after_s)
         predicted = people["centre"] + people["velocity"] * horizon[:, None]
-        cost = cdist(centres, predicted)
         # The person paired before may have been forgotten since.
         kept = self._people.find(before)
-        paired = np.flatnonzero(kept >= 0)
-        cost[paired, kept[paired]] -= self.params.keep_bonus_m
         lost_s = unseen - self.params.lost_after_s
         gate = np.where(lost_s > 0, self.params.reidentify_m + self.params.search_speed_m_s * lost_s,
                         self.params.gate_m)
-        cost = np.where(cost <= gate[None, :], cost, _FAR)
-        nearest = cost.argmin(axis=1)
-        users = np.arange(n_users)
-        rows = np.where(cost[users, nearest] < _FAR, nearest, -1)
+        cost = np.empty((n_users, n_people))
+        rows = np.empty(n_users, dtype=np.int64)
         # Distinct nearest people within a view reach the lower bound (the sum of row minima), so they are
         # the optimal assignment; only a view where two users want the same person needs solving.
-        matched = rows >= 0
-        claims = np.bincount(view[matched] * n_people + rows[matched], minlength=n_views * n_people)
-        if claims.max(initial=0) <= 1:
-            return rows
-        for v in set((np.flatnonzero(claims > 1) // n_people).tolist()):
+        contested = np.zeros(n_views, dtype=np.bool_)
+        _nearest(centres, predicted, kept, gate, self.params.keep_bonus_m, view, cost, rows, contested)
+        for v in np.flatnonzero(contested):
             mine = np.flatnonzero(view == v)
             users_of_v, chosen = linear_sum_assignment(cost[mine])
             ok = cost[mine[users_of_v], chosen] < _FAR
@@ -194,23 +258,8 @@ class IdentityTracker:
     def _update(self, rows: np.ndarray, centres: np.ndarray, now: float) -> None:
         """Move the people seen to the mean of their sightings, smoothing their velocity."""
         people = self._people.columns
-        n_people = len(self._people)
-        counts = np.bincount(rows, minlength=n_people)
-        seen = np.flatnonzero(counts)
-        totals = np.zeros((n_people, 3))
-        np.add.at(totals, rows, centres)
-        centre = totals[seen] / counts[seen, None]
-        dt = now - people["last_seen"][seen]
-        moving = (people["hits"][seen] > 0) & (dt > 1e-3)
-        who = seen[moving]
-        step = (centre[moving] - people["centre"][who]) / dt[moving, None]
-        speed = np.sqrt(np.square(step).sum(axis=1))
-        too_fast = speed > self.params.max_speed_m_s
-        step[too_fast] *= (self.params.max_speed_m_s / speed[too_fast])[:, None]
-        people["velocity"][who] = 0.7 * people["velocity"][who] + 0.3 * step
-        people["centre"][seen] = centre
-        people["last_seen"][seen] = now
-        people["hits"][seen] += 1
+        _move(rows, centres, now, self.params.max_speed_m_s, people["centre"], people["velocity"],
+              people["last_seen"], people["hits"])
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
