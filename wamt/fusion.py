@@ -6,7 +6,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 1. *unmirror*: a tracker that sees a person from behind reports left and right swapped; such views are
    found (:mod:`wamt.mirror`) and their labels exchanged back. Views of a node below (no sensor model
    behind them) come unmirrored already.
-2. *time_align*: views are brought to the newest view's time with the person's fused velocity.
+2. *time_align* (this and the next two are the per-joint pass of :mod:`wamt.joint_fusion`): views are
+   brought to the newest view's time with the person's fused velocity.
 3. *quality_weights*: each view weighs by the inverse of its expected variance: the sensor model's noise
    at that distance, larger off the sensor's axis and for inferred joints.
 4. *reject_outliers*: a view further from the predicted pose than a few of its standard deviations is
