@@ -14,17 +14,11 @@ import pytest
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Compile the merge's kernels (numba caches them beside their sources) before any test starts a
-    service in a subprocess against a time limit: compiling takes seconds, loading the cache does not."""
-    from wamt.benchmark import RATE_HZ, Scene
-    from wamt.merge import strategy
+    """Compile the merge's kernels before any test starts a service in a subprocess against a time limit:
+    compiling takes seconds, loading numba's cache does not."""
+    from wamt.warmup import warm_up
 
-    scene = Scene(2, 2, 0)
-    node = scene.node(strategy("wamt"))
-    # Long enough for the skeleton profile to be learned and held.
-    for round_ in range(int(3 * RATE_HZ)):
-        for frame in scene.frames(round_):
-            node.submit(frame, scene.time(round_))
+    warm_up()
 
 
 def _missing(what: str) -> None:

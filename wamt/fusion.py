@@ -32,10 +32,10 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import quaternion
+from .compiled import kernel
 from .joint_fusion import fuse_joints
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from .kinematics import depths
@@ -378,7 +378,7 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@kernel
 def _hold(pose, lengths, parents, children, out):
     """Into out (people, joints, 3): each round moves every bone's two ends along it by half its error,
     each joint by the mean of the moves its bones ask for, all bones from the same pose (Jacobi)."""

@@ -19,6 +19,7 @@ import math
 import numba
 import numpy as np
 
+from .compiled import kernel
 from .joints import MIRROR, joint_index
 from .merge import Views
 from .table import CellCodes, KeyedTable, pair_keys
@@ -109,7 +110,7 @@ def _pair_mean(a: float, b: float) -> float:
     return (a + b) * 0.5
 
 
-@numba.njit(cache=True)
+@kernel
 def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s,
             score, was_mirrored, last_s, merges, limbs, limb_noise, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.

@@ -14,9 +14,9 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
-import numba
 import numpy as np
 
+from .compiled import kernel
 from .errors import ConfigError
 from .joints import N_JOINTS
 
@@ -93,7 +93,7 @@ class KalmanFilter:
         return out, predicted
 
 
-@numba.njit(cache=True)
+@kernel
 def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_position, q, bridge_s,
             out_position, out_velocity, out_unseen_s, out_covariance, predicted):
     """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the

@@ -24,6 +24,7 @@ from ..pose import Frame
 from ..runner import Runner, Sink, Status
 from ..simulation import SimulatedCell, build_simulation
 from ..tree import Tree, TreeState, default_state_file, profiles_from_bytes, profiles_to_bytes, resolve_tree
+from ..warmup import warm_up
 
 __all__ = ["TreeNode", "run_until_stopped"]
 
@@ -54,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     node = tree.node(args.name)
     if node.parent is None:
         raise ConfigError(f"{args.config}: node {args.name!r} is the root; run it with 'wamt serve'")
+    # Before the node joins the tree: a first run compiles the kernels for seconds.
+    warm_up()
     service = TreeNode(tree, args.name, state_file=args.state or default_state_file(tree, args.name))
     asyncio.run(run_until_stopped(service.run, [], args.duration))
     log.info("node %s stopped", args.name)

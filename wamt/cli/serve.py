@@ -15,6 +15,7 @@ from ..rig import Rig, builtin_rig_names, resolve_rig
 from ..runner import Runner, Status
 from ..simulation import build_simulation
 from ..tree import Tree, resolve_tree
+from ..warmup import warm_up
 from .node import TreeNode, run_until_stopped
 
 log = logging.getLogger("wamt")
@@ -61,6 +62,8 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     rig = resolve_rig(args.config)
+    # Before the clock starts: a first run compiles the kernels for seconds.
+    warm_up()
     tree = resolve_tree(args.config)
     rate_hz = args.rate or rig.rate_hz
     adapters: list[Adapter] = [create_adapter(parse_adapter_spec(s)) for s in args.adapter]

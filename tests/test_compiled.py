@@ -1,0 +1,49 @@
+"""The compiled kernels: one compilation each, whatever form of arrays callers pass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wamt import compiled, fusion, identity, joint_fusion, mirror, temporal
+from wamt.benchmark import Scene
+from wamt.merge import strategy
+from wamt.warmup import warm_up
+
+KERNELS = [mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, identity._centres,
+           identity._nearest, identity._move]
+
+
+def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():
+    assert all(isinstance(k, compiled.Kernel) for k in KERNELS)
+    warm_up()
+    assert [len(k.compiled.signatures) for k in KERNELS] == [1] * len(KERNELS)
+
+
+def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
+    @compiled.kernel
+    def total(a, out):
+        for i in range(a.size):
+            out[0] += a[i]
+
+    data = np.arange(10.0)
+    frozen = data.copy()
+    frozen.setflags(write=False)
+    sums = [np.zeros(1) for _ in range(3)]
+    total(data, sums[0])
+    total(frozen, sums[1])
+    total(np.arange(20.0)[::2] / 2.0, sums[2])
+    assert [s[0] for s in sums] == [45.0, 45.0, 45.0]
+    assert len(total.compiled.signatures) == 1
+
+
+def test_a_merge_of_one_view_compiles_nothing_new():
+    # One view's sensor fields are read-only rows of the node's table, contiguous where many views' are
+    # not: either would have been a new compilation in the middle of a run.
+    warm_up()
+    before = [len(k.compiled.signatures) for k in KERNELS]
+    scene = Scene(1, 1, seed=4)
+    node = scene.node(strategy("wamt"))
+    for round_ in range(80):
+        for frame in scene.frames(round_):
+            node.submit(frame, scene.time(round_))
+    assert [len(k.compiled.signatures) for k in KERNELS] == before

@@ -1,0 +1,37 @@
+"""Compiled kernels: the entry points from Python into numba-compiled code.
+
+numba compiles a kernel once per combination of argument types, and an array's layout and read-only
+flag are part of its type: callers that pass a read-only or a sliced array now and then would each cost
+a compilation of seconds in the middle of a run. An entry point brings its array arguments to one form
+first (C-contiguous and writable, copied only where they are not), so that each kernel is compiled once
+and cached. Kernels write only into arrays their callers allocate, which are in that form already, so a
+copy never hides a result.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import numba
+import numpy as np
+
+__all__ = ["Kernel", "kernel"]
+
+
+class Kernel:
+    """A compiled function (``compiled``: numba's dispatcher) called with its arrays in one form."""
+
+    def __init__(self, function: Callable[..., Any]) -> None:
+        self.compiled = numba.njit(cache=True)(function)
+        functools.update_wrapper(self, function)
+
+    def __call__(self, *args: Any) -> Any:
+        return self.compiled(*(np.require(a, requirements="CW") if isinstance(a, np.ndarray) else a
+                               for a in args))
+
+
+def kernel(function: Callable[..., Any]) -> Kernel:
+    """``function`` compiled (and cached beside its source), its array arguments in one form."""
+    return Kernel(function)
