@@ -2,8 +2,7 @@
 inverse-variance weighted means of positions and rotations.
 
 One compiled pass over people x joints x views: each joint takes a few dozen scalar steps per view, which
-as array operations would cost more in numpy's per-call overhead than in arithmetic. The sums run in the
-order numpy's array code sums them, so that results agree with it to the bit.
+as array operations would cost more in numpy's per-call overhead than in arithmetic.
 """
 
 from __future__ import annotations

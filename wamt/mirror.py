@@ -263,7 +263,6 @@ def _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh):
 @numba.njit(cache=True)
 def _squared_distance(pos, p, v, joint, x, y, z):
     dx, dy, dz = pos[0, p, v, joint] - x, pos[1, p, v, joint] - y, pos[2, p, v, joint] - z
-    # x, z, then y: the order the fusion's array code sums the axes in, so that both agree to the bit.
     return dx * dx + dz * dz + dy * dy
 
 

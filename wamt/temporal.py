@@ -86,8 +86,8 @@ class KalmanFilter:
         out = Tracks(np.empty_like(tracks.position), np.empty_like(tracks.velocity),
                      np.empty_like(tracks.unseen_s), np.empty_like(tracks.covariance))
         predicted = np.empty(tracks.unseen_s.shape, dtype=bool)
-        # The noise a time step adds to the position's variance, per person (numpy's dt**3 is not quite
-        # dt * dt * dt).
+        # The noise a time step adds to the position's variance, per person, with numpy's power: it is not
+        # quite dt * dt * dt, and the filter's results stay as they were to the bit.
         _kalman(tracks.position, tracks.velocity, tracks.unseen_s, tracks.covariance, measured, variance, dt,
                 q * dt**3 / 3.0, q, bridge_s, out.position, out.velocity, out.unseen_s, out.covariance, predicted)
         return out, predicted
