@@ -36,6 +36,18 @@ def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
     assert len(total.compiled.signatures) == 1
 
 
+def test_a_sliced_output_gets_what_the_kernel_wrote():
+    @compiled.kernel
+    def fill(values, out):
+        for i in range(out.size):
+            out[i] = values[i] * 2.0
+
+    target = np.zeros(20)
+    fill(np.arange(10.0), target[::2])
+    assert target[::2].tolist() == [2.0 * i for i in range(10)]
+    assert not target[1::2].any()
+
+
 def test_a_merge_of_one_view_compiles_nothing_new():
     # One view's sensor fields are read-only rows of the node's table, contiguous where many views' are
     # not: either would have been a new compilation in the middle of a run.

@@ -4,8 +4,7 @@ numba compiles a kernel once per combination of argument types, and an array's l
 flag are part of its type: callers that pass a read-only or a sliced array now and then would each cost
 a compilation of seconds in the middle of a run. An entry point brings its array arguments to one form
 first (C-contiguous and writable, copied only where they are not), so that each kernel is compiled once
-and cached. Kernels write only into arrays their callers allocate, which are in that form already, so a
-copy never hides a result.
+and cached. A writable array that had to be copied gets what the kernel wrote into the copy back.
 """
 
 from __future__ import annotations
@@ -28,8 +27,12 @@ class Kernel:
         functools.update_wrapper(self, function)
 
     def __call__(self, *args: Any) -> Any:
-        return self.compiled(*(np.require(a, requirements="CW") if isinstance(a, np.ndarray) else a
-                               for a in args))
+        ready = [np.require(a, requirements="CW") if isinstance(a, np.ndarray) else a for a in args]
+        result = self.compiled(*ready)
+        for given, passed in zip(args, ready):
+            if passed is not given and given.flags.writeable:
+                np.copyto(given, passed)
+        return result
 
 
 def kernel(function: Callable[..., Any]) -> Kernel:

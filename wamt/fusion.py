@@ -373,7 +373,7 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Move the ends of every bone towards its profile length, half each, a few rounds at once.
 
     pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
-    out = np.empty_like(pose)
+    out = np.empty(pose.shape)
     _hold(pose, lengths, _BONE_PARENT, _BONE_CHILD, out)
     return out
 

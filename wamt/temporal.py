@@ -83,8 +83,9 @@ class KalmanFilter:
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 0.0)
         q = self.acceleration_m_s2**2
-        out = Tracks(np.empty_like(tracks.position), np.empty_like(tracks.velocity),
-                     np.empty_like(tracks.unseen_s), np.empty_like(tracks.covariance))
+        # Fresh C-ordered arrays for the kernel to write into (see wamt.compiled).
+        out = Tracks(np.empty(tracks.position.shape), np.empty(tracks.velocity.shape),
+                     np.empty(tracks.unseen_s.shape), np.empty(tracks.covariance.shape))
         predicted = np.empty(tracks.unseen_s.shape, dtype=bool)
         # The noise a time step adds to the position's variance, per person, with numpy's power: it is not
         # quite dt * dt * dt, and the filter's results stay as they were to the bit.
