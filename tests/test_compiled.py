@@ -9,7 +9,7 @@ from wamt.benchmark import Scene
 from wamt.merge import strategy
 from wamt.warmup import warm_up
 
-KERNELS = [mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, identity._centres,
+KERNELS = [mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place, identity._centres,
            identity._nearest, identity._move]
 
 

@@ -320,8 +320,8 @@ def _unmirror(
 
 
 _DEPTH = depths(PARENTS)
-# The joints below the root, a level of the tree at a time: each level's parents are all in the levels before.
-_LEVELS = tuple(np.flatnonzero(_DEPTH == d) for d in range(1, int(_DEPTH.max()) + 1))
+# The joints below the root, a level of the tree at a time: each joint's parent comes before it.
+_TOP_DOWN = np.concatenate([np.flatnonzero(_DEPTH == d) for d in range(1, int(_DEPTH.max()) + 1)])
 _BONE_OF_JOINT = np.full(N_JOINTS, -1, dtype=np.intp)
 _BONE_OF_JOINT[_BONE_CHILD] = np.arange(_BONES)
 _REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
@@ -345,28 +345,42 @@ def _complete(
     pose: (people, joints, 3) metres, NaN where missing; conf, variance, rconf: (people, joints); rot:
     (people, joints, 4) global rotations of the segments that start at each joint; lengths: (people,
     bones) metres, NaN for a bone not learned (the rest pose's length then)."""
-    missing = np.isnan(pose[..., 0])
-    if not missing.any():
+    if not np.isnan(pose[..., 0]).any():
         return pose, conf, variance
-    pose = pose.copy()
-    lengths = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
-    turn = np.where((rconf > 0)[..., None], rot, np.nan)
-    # A joint without a rotation of its own (one placed here, too) turns as its parent does.
-    for level in _LEVELS:
-        turn[:, level] = np.where(np.isnan(turn[:, level, 3:]), turn[:, PARENTS[level]], turn[:, level])
-    # Every bone (people, bones, 3) as its parent's rotation turns it and as long as the profile says.
-    bones = quaternion.rotate(turn[:, _BONE_PARENT], _REST_DIRECTIONS) * lengths[..., None]
-    placed = np.zeros(missing.shape, dtype=bool)
-    for level in _LEVELS:
-        need = missing[:, level]
-        if not need.any():
-            continue
-        end = pose[:, PARENTS[level]] + bones[:, _BONE_OF_JOINT[level]]
-        need &= np.isfinite(end[..., 0])
-        pose[:, level] = np.where(need[..., None], end, pose[:, level])
-        placed[:, level] = need
-    return (pose, np.where(placed, _COMPLETED_CONFIDENCE, conf),
-            np.where(placed, _COMPLETED_NOISE_M**2, variance))
+    out = np.empty(pose.shape), np.empty(conf.shape), np.empty(variance.shape)
+    _place(pose, conf, variance, rot, rconf, lengths, *out)
+    return out
+
+
+@kernel
+def _place(pose, conf, variance, rot, rconf, lengths, out_pose, out_conf, out_variance):
+    """:func:`_complete` into the out arrays, a person at a time, parents before their children."""
+    n_people, n_joints, _ = pose.shape
+    # Each joint's rotation, or where it has none (or is placed here), its parent's.
+    turn = np.empty((n_joints, 4))
+    for p in range(n_people):
+        out_pose[p], out_conf[p], out_variance[p] = pose[p], conf[p], variance[p]
+        for j in range(n_joints):
+            for c in range(4):
+                turn[j, c] = rot[p, j, c] if rconf[p, j] > 0 else math.nan
+        for j in _TOP_DOWN:
+            if math.isnan(turn[j, 3]):
+                turn[j] = turn[PARENTS[j]]
+        for j in _TOP_DOWN:
+            if not math.isnan(pose[p, j, 0]):
+                continue
+            parent, bone = PARENTS[j], _BONE_OF_JOINT[j]
+            length = lengths[p, bone] if math.isfinite(lengths[p, bone]) else _REST_LENGTHS_M[bone]
+            # The bone's rest direction as the parent's rotation turns it: v + w t + u x t, t = 2 u x v.
+            ux, uy, uz, w = turn[parent, 0], turn[parent, 1], turn[parent, 2], turn[parent, 3]
+            vx, vy, vz = _REST_DIRECTIONS[bone, 0], _REST_DIRECTIONS[bone, 1], _REST_DIRECTIONS[bone, 2]
+            tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
+            x = out_pose[p, parent, 0] + (vx + w * tx + (uy * tz - uz * ty)) * length
+            y = out_pose[p, parent, 1] + (vy + w * ty + (uz * tx - ux * tz)) * length
+            z = out_pose[p, parent, 2] + (vz + w * tz + (ux * ty - uy * tx)) * length
+            if math.isfinite(x):
+                out_pose[p, j, 0], out_pose[p, j, 1], out_pose[p, j, 2] = x, y, z
+                out_conf[p, j], out_variance[p, j] = _COMPLETED_CONFIDENCE, _COMPLETED_NOISE_M**2
 
 
 def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
