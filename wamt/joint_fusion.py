@@ -16,14 +16,15 @@ import numpy as np
 from .compiled import kernel
 from .merge import Views
 
-__all__ = ["FusedJoints", "fuse_joints"]
+__all__ = ["INFERRED_NOISE_FACTOR", "FusedJoints", "fuse_joints"]
 
 # Noise assumed for a view with no sensor model (a node below), metres per axis.
 _UNKNOWN_NOISE_M = 0.03
 # Fixed per-joint offsets of skeleton trackers (metres per axis): they do not average out over time,
 # only across views, so they bound how close to a view a good fused pose can be expected to lie.
 _TRACKER_OFFSET_M = 0.025
-_INFERRED_NOISE_FACTOR = 3.0
+#: How much noisier an inferred joint is than a seen one (standard deviation).
+INFERRED_NOISE_FACTOR = 3.0
 # A view's position is brought forward by at most this much time.
 _MAX_ALIGN_S = 0.2
 # Outlier gates allow for this much disagreement beyond the views' noise (metres per axis).
@@ -140,7 +141,7 @@ def _view_variances(pos, conf, weights, velocity, ages, sensors, axes, noise_m, 
                 # worse: the noise grows by 1 + 2 (1 - cos), cos clipped to [0, 1].
                 sigma *= min(max(cos_axis, 0.0), 1.0) * -2.0 + 3.0
                 sigma = sigma if math.isfinite(sigma) else _UNKNOWN_NOISE_M
-                sigma *= _INFERRED_NOISE_FACTOR if conf[p, v, j] < 1.0 else 1.0
+                sigma *= INFERRED_NOISE_FACTOR if conf[p, v, j] < 1.0 else 1.0
                 var = (sigma * sigma + _TRACKER_OFFSET_M**2) / max(weights[p, v, j], 1e-9)
             else:
                 var = _UNKNOWN_NOISE_M**2 / max(conf[p, v, j], 1e-3)

@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from .compiled import kernel
+from .joint_fusion import INFERRED_NOISE_FACTOR
 from .joints import MIRROR, joint_index
 from .merge import Views
 from .table import CellCodes, KeyedTable, pair_keys
@@ -43,7 +44,7 @@ _KNEE_BEND_M = 0.05
 # Walking slower than this says nothing of where a person faces.
 _WALK_CUE_M_S = 0.4
 # An inferred joint's noise variance relative to a seen one's.
-_INFERRED_VARIANCE = 9.0
+_INFERRED_VARIANCE = INFERRED_NOISE_FACTOR**2
 # How much of a view's score carries over to the next merge (while its labels are steady, and otherwise),
 # and the score a label jump sets.
 _SCORE_MEMORY = 0.3
@@ -149,7 +150,7 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
             joint = _LIMBS[i]
             for axis in range(3):
                 limbs[r, axis, i] = pos[axis, p, v, joint]
-            limb_noise[r, i] = _INFERRED_VARIANCE if confidence[p, v, joint] < 1.0 else 1.0
+            limb_noise[r, i] = _relative_variance(confidence, p, v, joint)
         mirrored[k] = decided
 
 
@@ -251,13 +252,18 @@ def _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh):
         # Each difference over its noise variance (relative to the sensor's noise at that depth, which
         # cancels in the comparison): near a sensor's range limit inferred joints are noise mostly, and
         # weighed by their noise the seen joints tell a jump from noise even there.
-        as_is += d_as_is / ((_INFERRED_VARIANCE if confidence[p, v, labelled] < 1.0 else 1.0) + limb_noise[r, i])
-        swapped += d_swapped / ((_INFERRED_VARIANCE if confidence[p, v, exchanged] < 1.0 else 1.0)
-                                + limb_noise[r, i])
+        as_is += d_as_is / (_relative_variance(confidence, p, v, labelled) + limb_noise[r, i])
+        swapped += d_swapped / (_relative_variance(confidence, p, v, exchanged) + limb_noise[r, i])
         count += 1
     if count < _JUMP_MIN_JOINTS:
         return False, False
     return swapped < _JUMP_RATIO * as_is, as_is < _JUMP_RATIO * swapped
+
+
+@numba.njit(cache=True)
+def _relative_variance(confidence, p, v, joint):
+    """A joint's noise variance relative to a seen joint's at the same depth."""
+    return _INFERRED_VARIANCE if confidence[p, v, joint] < 1.0 else 1.0
 
 
 @numba.njit(cache=True)
