@@ -20,7 +20,7 @@ def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():
 
 
 def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
-    @compiled.kernel
+    @compiled.Kernel
     def total(a, out):
         for i in range(a.size):
             out[0] += a[i]
@@ -37,7 +37,7 @@ def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
 
 
 def test_a_sliced_output_gets_what_the_kernel_wrote():
-    @compiled.kernel
+    @compiled.Kernel
     def fill(values, out):
         for i in range(out.size):
             out[i] = values[i] * 2.0

@@ -16,11 +16,12 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["Kernel", "kernel"]
+__all__ = ["Kernel"]
 
 
 class Kernel:
-    """A compiled function (``compiled``: numba's dispatcher) called with its arrays in one form."""
+    """Decorator: the function compiled (and cached beside its source; ``compiled`` is numba's
+    dispatcher), called with its array arguments in one form."""
 
     def __init__(self, function: Callable[..., Any]) -> None:
         self.compiled = numba.njit(cache=True)(function)
@@ -34,7 +35,3 @@ class Kernel:
                 np.copyto(given, passed)
         return result
 
-
-def kernel(function: Callable[..., Any]) -> Kernel:
-    """``function`` compiled (and cached beside its source), its array arguments in one form."""
-    return Kernel(function)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quaternion
-from .compiled import kernel
+from .compiled import Kernel
 from .joint_fusion import fuse_joints
 from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from .kinematics import depths
@@ -352,7 +352,7 @@ def _complete(
     return out
 
 
-@kernel
+@Kernel
 def _place(pose, conf, variance, rot, rconf, lengths, out_pose, out_conf, out_variance):
     """:func:`_complete` into the out arrays, a person at a time, parents before their children."""
     n_people, n_joints, _ = pose.shape
@@ -392,7 +392,7 @@ def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@Kernel
 def _hold(pose, lengths, parents, children, out):
     """Into out (people, joints, 3): each round moves every bone's two ends along it by half its error,
     each joint by the mean of the moves its bones ask for, all bones from the same pose (Jacobi)."""

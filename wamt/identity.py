@@ -22,7 +22,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .compiled import kernel
+from .compiled import Kernel
 from .joints import joint_index
 from .pose import Sightings
 from .table import CellCodes, KeyedTable, pair_keys
@@ -56,7 +56,7 @@ def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.n
     return out
 
 
-@kernel
+@Kernel
 def _centres(positions, confidence, out):
     all_joints = np.arange(positions.shape[1])
     for u in range(positions.shape[0]):
@@ -78,7 +78,7 @@ def _mean_of(positions, confidence, u, joints, out):
     return count > 0
 
 
-@kernel
+@Kernel
 def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested):
     """Into cost (users, people): each user's distance from each person's predicted centre (less the
     bonus for the person the user was paired with, kept[u]), _FAR beyond the person's gate; into rows
@@ -104,7 +104,7 @@ def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested)
             claimed[view[u], nearest] = True
 
 
-@kernel
+@Kernel
 def _move(rows, centres, now, max_speed_m_s, centre, velocity, last_seen, hits):
     """Each person (table rows) to the mean of the centres (users, 3) of the users who are them (rows
     (users,)), with a velocity smoothed from the step and bounded by max_speed_m_s; in place."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .compiled import kernel
+from .compiled import Kernel
 from .merge import Views
 
 __all__ = ["INFERRED_NOISE_FACTOR", "FusedJoints", "fuse_joints"]
@@ -73,7 +73,7 @@ def fuse_joints(
     return out
 
 
-@kernel
+@Kernel
 def _fuse(pos, rot, pconf, rconf, weights, ages, velocity, predicted, sensor_positions, sensor_axes,
           noise_m, noise_per_m2, quality, reject, sigmas,
           out_pos, out_var, out_conf, out_weight, out_rot, out_rconf):

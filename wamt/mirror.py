@@ -19,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-from .compiled import kernel
+from .compiled import Kernel
 from .joint_fusion import INFERRED_NOISE_FACTOR
 from .joints import MIRROR, joint_index
 from .merge import Views
@@ -111,7 +111,7 @@ def _pair_mean(a: float, b: float) -> float:
     return (a + b) * 0.5
 
 
-@kernel
+@Kernel
 def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s,
             score, was_mirrored, last_s, merges, limbs, limb_noise, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.

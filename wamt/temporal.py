@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .compiled import kernel
+from .compiled import Kernel
 from .errors import ConfigError
 from .joints import N_JOINTS
 
@@ -94,7 +94,7 @@ class KalmanFilter:
         return out, predicted
 
 
-@kernel
+@Kernel
 def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_position, q, bridge_s,
             out_position, out_velocity, out_unseen_s, out_covariance, predicted):
     """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the

@@ -1,6 +1,6 @@
 """Compile the merge's kernels, or load them from numba's cache, before a service's first merge.
 
-numba compiles a kernel on its first call: about ten seconds for all of them the first time wamt runs,
+numba compiles a kernel on its first call: 10-20 s for all of them the first time wamt runs,
 which would stall the first frames of a service; later runs load them from the cache in a fraction of
 a second. A few merges of a small simulated hall call every kernel once.
 """
