@@ -170,6 +170,24 @@ def test_bent_knees_tell_a_view_from_behind_whose_feet_are_out_of_sight():
     assert left_hand_error_m[0.08] < 0.01
 
 
+def test_bent_elbows_tell_a_view_from_behind_too_close_to_see_the_legs():
+    # The person faces -Z; the sensor at z = 2.6, just behind them, sees the back, swaps the labels, and
+    # sees no joint below the hips.
+    truth = standing(heading_deg=180.0)
+    sensors = [[0.0, 1.0, 2.6]]
+    no_legs = np.ones(N_JOINTS)
+    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+    left_hand_error_m = {}
+    for bend_m in (0.0, 0.05):
+        pose = truth.copy()
+        # Elbows bend backwards: towards +Z for someone facing -Z.
+        pose[[joint_index("left_elbow"), joint_index("right_elbow")], 2] += bend_m
+        fused = WamtFusion(plain(unmirror=True))(views([pose[MIRROR]], sensors, conf=no_legs))
+        left_hand_error_m[bend_m] = np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND])
+    assert left_hand_error_m[0.0] > 0.3
+    assert left_hand_error_m[0.05] < 0.01
+
+
 def test_a_view_joining_views_settled_on_their_labels_trusts_their_pose_over_its_own_toes():
     truth = standing(heading_deg=180.0)
     sensors = [[0.0, 1.0, 0.0], [-3.0, 1.0, 2.0], [0.0, 1.0, 4.0]]

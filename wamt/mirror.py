@@ -1,8 +1,8 @@
 """The mirror decision: whether a view reports a person with left and right swapped.
 
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
-its labels disagree with where the person's toes point, with the way the knees bend, with the way the
-person walks, and with the previous fused pose (which counts for much in a view that joins others
+its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
+with the way the person walks, and with the previous fused pose (which counts for much in a view that joins others
 settled on their labels). A tracker that changes its mind swaps the labels of the whole body from one
 frame to the next: where the limbs are clear enough to tell, that jump (or its absence) is surer than any
 one frame's cues. The decision has hysteresis per (cell, user).
@@ -34,13 +34,19 @@ _SHOULDERS = np.array([joint_index(n) for n in ("left_shoulder", "right_shoulder
 _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
 _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _KNEES = np.array([joint_index(n) for n in ("left_knee", "right_knee")])
-# Weights of the cues: toes, walking direction, previous fused pose, knees.
-_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0])
+_ELBOWS = np.array([joint_index(n) for n in ("left_elbow", "right_elbow")])
+_WRISTS = np.array([joint_index(n) for n in ("left_wrist", "right_wrist")])
+# Weights of the cues: toes, walking direction, previous fused pose, knees, elbows.
+_CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0, 1.0])
 # The previous fused pose's weight for a view that joins views settled on their labels: that pose is
 # theirs, not the joining view's own, and surer than any one frame's toes.
 _JOINING_WEIGHT = 4.0
-# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue.
+# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue,
+# and so is an elbow this far behind the point halfway from shoulder to wrist (bent by about 15 degrees).
 _KNEE_BEND_M = 0.05
+_ELBOW_BEND_M = 0.03
+# Arms held straight (within this of it), as they often are, say nothing of where the person faces.
+_STRAIGHT_ELBOW_M = 0.01
 # Walking slower than this says nothing of where a person faces.
 _WALK_CUE_M_S = 0.4
 # An inferred joint's noise variance relative to a seen one's.
@@ -173,7 +179,7 @@ def _evidence(pos, predicted, velocity, p, v, joining):
     toes_m = math.sqrt(toes_x * toes_x + toes_z * toes_z)
     walk_x, walk_z = velocity[p, 0], velocity[p, 2]
     walk_m = math.sqrt(walk_x * walk_x + walk_z * walk_z)
-    toes = walk = previous = knees = math.nan
+    toes = walk = previous = knees = elbows = math.nan
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
     # faces.
     if facing_m * toes_m > 1e-9:
@@ -186,15 +192,21 @@ def _evidence(pos, predicted, velocity, p, v, joining):
     previous = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
     # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
     # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
+    # Elbows bend the other way, and a sensor close enough to lose the feet still sees the arms.
     if facing_m > 1e-9:
-        forward = _pair_mean(_knee_forward(pos, p, v, 0, facing_x, facing_z),
-                             _knee_forward(pos, p, v, 1, facing_x, facing_z))
+        forward = _pair_mean(_bend_forward(pos, p, v, _HIPS[0], _KNEES[0], _ANKLES[0], facing_x, facing_z),
+                             _bend_forward(pos, p, v, _HIPS[1], _KNEES[1], _ANKLES[1], facing_x, facing_z))
         knees = forward / (facing_m * _KNEE_BEND_M)
-    cues = (toes, walk, previous, knees)
+        backward = -_pair_mean(
+            _bend_forward(pos, p, v, _SHOULDERS[0], _ELBOWS[0], _WRISTS[0], facing_x, facing_z),
+            _bend_forward(pos, p, v, _SHOULDERS[1], _ELBOWS[1], _WRISTS[1], facing_x, facing_z))
+        if abs(backward) > facing_m * _STRAIGHT_ELBOW_M:
+            elbows = backward / (facing_m * _ELBOW_BEND_M)
+    cues = (toes, walk, previous, knees, elbows)
     cue_weights = (_CUE_WEIGHTS[0], _CUE_WEIGHTS[1], _JOINING_WEIGHT if joining else _CUE_WEIGHTS[2],
-                   _CUE_WEIGHTS[3])
+                   _CUE_WEIGHTS[3], _CUE_WEIGHTS[4])
     total = weights = 0.0
-    for i in range(4):
+    for i in range(5):
         if not math.isnan(cues[i]):
             total += min(max(cues[i], -1.0), 1.0) * cue_weights[i]
             weights += cue_weights[i]
@@ -203,11 +215,11 @@ def _evidence(pos, predicted, velocity, p, v, joining):
 
 
 @numba.njit(cache=True)
-def _knee_forward(pos, p, v, side, facing_x, facing_z):
-    """How far the knee of one side lies in front of the point halfway from its hip to its ankle."""
-    knee, hip, ankle = _KNEES[side], _HIPS[side], _ANKLES[side]
-    bent_x = pos[0, p, v, knee] - 0.5 * (pos[0, p, v, hip] + pos[0, p, v, ankle])
-    bent_z = pos[2, p, v, knee] - 0.5 * (pos[2, p, v, hip] + pos[2, p, v, ankle])
+def _bend_forward(pos, p, v, top, joint, end, facing_x, facing_z):
+    """How far a limb's middle joint (knee, elbow) lies in front of the point halfway from its top (hip,
+    shoulder) to its end (ankle, wrist), times facing's length."""
+    bent_x = pos[0, p, v, joint] - 0.5 * (pos[0, p, v, top] + pos[0, p, v, end])
+    bent_z = pos[2, p, v, joint] - 0.5 * (pos[2, p, v, top] + pos[2, p, v, end])
     return bent_x * facing_x + bent_z * facing_z
 
 
