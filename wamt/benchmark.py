@@ -70,6 +70,8 @@ _MIN_REPETITIONS = 3
 _MAX_REPETITIONS = 2000
 # Captured node inputs the paper and its reference are compared and timed on.
 _REFERENCE_ROUNDS = 4
+# Turns the paper and its reference take at the clock, one after the other.
+_REFERENCE_TURNS = 4
 
 T = TypeVar("T")
 
@@ -242,11 +244,11 @@ def _merge_round(scene: Scene, node: Node, round_: int) -> float:
     return elapsed
 
 
-def _repeat(step: Callable[[int], T], budget_s: float, max_repetitions: int = _MAX_REPETITIONS) -> list[T]:
+def _repeat(step: Callable[[int], T], budget_s: float) -> list[T]:
     """step(0), step(1), ... until budget_s of wall time has passed (at least a few times)."""
     results: list[T] = []
     deadline = time.perf_counter() + budget_s
-    while len(results) < max_repetitions and (
+    while len(results) < _MAX_REPETITIONS and (
         len(results) < _MIN_REPETITIONS or time.perf_counter() < deadline
     ):
         results.append(step(len(results)))
@@ -286,8 +288,14 @@ def measure_paper_against_reference(cells: int, people: int, budget_s: float, se
     if not worst < AGREEMENT_TOLERANCE:
         raise BenchmarkError(f"the paper strategy and its per-joint reference differ by {worst:.3g} "
                              f"(> {AGREEMENT_TOLERANCE:g}) on {cells} cells x {people} people")
-    vectorised_s = _repeat(lambda i: _time_call(paper, inputs[i % len(inputs)]), budget_s)
-    reference_s = _repeat(lambda i: _time_call(reference_paper, inputs[i % len(inputs)]), budget_s)
+    vectorised_s: list[float] = []
+    reference_s: list[float] = []
+    # Timed in turns of a block each, so that a change in the machine's load (it comes and goes over
+    # seconds) weighs on both sides of the ratio alike; within a block each runs warm, as in a service.
+    for _ in range(_REFERENCE_TURNS):
+        vectorised_s += _repeat(lambda i: _time_call(paper, inputs[i % len(inputs)]), budget_s / _REFERENCE_TURNS)
+        reference_s += _repeat(lambda i: _time_call(reference_paper, inputs[i % len(inputs)]),
+                               budget_s / _REFERENCE_TURNS)
     speedup = float(np.median(reference_s) / np.median(vectorised_s))
     return [
         Case.of_samples("paper-vectorised", cells, people, "paper", vectorised_s, speedup),
