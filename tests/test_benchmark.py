@@ -11,10 +11,10 @@ import pytest
 from wamt import benchmark
 from wamt.benchmark import (
     AGREEMENT_TOLERANCE,
+    FusedFrameTimer,
     cases_document,
     format_cases,
     max_difference,
-    measure_fused_frame,
     reference_paper,
     run_merge_benchmark,
 )
@@ -73,13 +73,18 @@ def test_max_difference_counts_nan_in_one_result_only_as_infinite():
 
 
 @pytest.mark.parametrize("name", sorted(STRATEGIES))
-def test_fused_frame_times_strategy_association_and_node_merge(name):
-    cases = measure_fused_frame(name, cells=2, people=3, budget_s=0.001)
+def test_fused_frame_times_strategy_association_and_node_merge_over_its_turns(name):
+    timer = FusedFrameTimer(name, cells=2, people=3)
+    timer.run(0.001)
+    first = timer.cases()
+    timer.run(0.001)
+    cases = timer.cases()
     assert [c.name for c in cases] == ["strategy", "association", "node-merge"]
-    for case in cases:
+    for case, after_one in zip(cases, first):
         assert (case.cells, case.people, case.joints, case.strategy) == (2, 3, 24, name)
         assert 0 < case.min_ms <= case.median_ms <= case.p90_ms
-        assert case.repetitions >= 3
+        assert after_one.repetitions >= 3
+        assert case.repetitions >= 2 * 3
 
 
 def test_merge_benchmark_covers_every_strategy_and_size_and_writes_the_documented_json():
@@ -118,4 +123,4 @@ def test_bench_merge_rejects_a_budget_that_is_not_positive():
 def test_node_that_does_not_merge_is_an_error(monkeypatch):
     monkeypatch.setattr(benchmark.Node, "submit", lambda self, frame, now: None)
     with pytest.raises(benchmark.BenchmarkError, match="did not merge"):
-        measure_fused_frame("paper", cells=1, people=1, budget_s=0.001)
+        FusedFrameTimer("paper", cells=1, people=1)

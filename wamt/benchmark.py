@@ -38,8 +38,8 @@ __all__ = [
     "TimedIdentityTracker",
     "reference_paper",
     "max_difference",
-    "measure_fused_frame",
-    "measure_paper_against_reference",
+    "FusedFrameTimer",
+    "ReferenceTimer",
     "run_merge_benchmark",
     "format_cases",
     "cases_document",
@@ -70,8 +70,8 @@ _MIN_REPETITIONS = 3
 _MAX_REPETITIONS = 2000
 # Captured node inputs the paper and its reference are compared and timed on.
 _REFERENCE_ROUNDS = 4
-# Turns the paper and its reference take at the clock, one after the other.
-_REFERENCE_TURNS = 4
+# Turns every case of the merge benchmark takes at the clock.
+_TURNS = 4
 
 T = TypeVar("T")
 
@@ -257,50 +257,73 @@ def _repeat(step: Callable[[int], T], budget_s: float) -> list[T]:
 
 # --- measurements -----------------------------------------------------------------------------------
 
-def measure_fused_frame(name: str, cells: int, people: int, budget_s: float, seed: int = 0) -> list[Case]:
-    """Strategy ``name`` in a node merging cells x people: cases "strategy" (the call alone),
-    "association" (identity association alone) and "node-merge" (association + gather + strategy)."""
-    scene = Scene(cells, people, seed)
-    timed = TimedStrategy(strategy(name))
-    identities = TimedIdentityTracker()
-    node = scene.node(timed, identities)
-    for round_ in range(_WARMUP_ROUNDS):
-        _merge_round(scene, node, round_)
+class FusedFrameTimer:
+    """Strategy ``name`` in a node merging cells x people, timed in as many turns as :meth:`run` is
+    called: cases "strategy" (the call alone), "association" (identity association alone) and
+    "node-merge" (association + gather + strategy)."""
 
-    def step(i: int) -> tuple[float, float, float]:
-        merge_s = _merge_round(scene, node, _WARMUP_ROUNDS + i)
-        return timed.last_s, identities.last_s, merge_s
+    def __init__(self, name: str, cells: int, people: int, seed: int = 0) -> None:
+        self.name, self.cells, self.people = name, cells, people
+        self._scene = Scene(cells, people, seed)
+        self._strategy = TimedStrategy(strategy(name))
+        self._identities = TimedIdentityTracker()
+        self._node = self._scene.node(self._strategy, self._identities)
+        self._rounds = 0
+        for _ in range(_WARMUP_ROUNDS):
+            self._merge()
+        self._samples: list[tuple[float, float, float]] = []
 
-    strategy_s, association_s, merge_s = zip(*_repeat(step, budget_s))
-    return [
-        Case.of_samples("strategy", cells, people, name, strategy_s),
-        Case.of_samples("association", cells, people, name, association_s),
-        Case.of_samples("node-merge", cells, people, name, merge_s),
-    ]
+    def _merge(self) -> float:
+        merge_s = _merge_round(self._scene, self._node, self._rounds)
+        self._rounds += 1
+        return merge_s
+
+    def run(self, budget_s: float) -> None:
+        """One turn of ``budget_s``."""
+
+        def step(_: int) -> tuple[float, float, float]:
+            merge_s = self._merge()
+            return self._strategy.last_s, self._identities.last_s, merge_s
+
+        self._samples += _repeat(step, budget_s)
+
+    def cases(self) -> list[Case]:
+        strategy_s, association_s, merge_s = zip(*self._samples)
+        return [
+            Case.of_samples("strategy", self.cells, self.people, self.name, strategy_s),
+            Case.of_samples("association", self.cells, self.people, self.name, association_s),
+            Case.of_samples("node-merge", self.cells, self.people, self.name, merge_s),
+        ]
 
 
-def measure_paper_against_reference(cells: int, people: int, budget_s: float, seed: int = 0) -> list[Case]:
+class ReferenceTimer:
     """The vectorised paper strategy and :func:`reference_paper` on the same node inputs, checked to agree
-    first: cases "paper-vectorised" (with its speed-up) and "paper-reference"."""
-    inputs = _node_views(Scene(cells, people, seed), _REFERENCE_ROUNDS)
-    paper = strategy("paper")
-    worst = max(max_difference(paper(v), reference_paper(v)) for v in inputs)
-    if not worst < AGREEMENT_TOLERANCE:
-        raise BenchmarkError(f"the paper strategy and its per-joint reference differ by {worst:.3g} "
-                             f"(> {AGREEMENT_TOLERANCE:g}) on {cells} cells x {people} people")
-    vectorised_s: list[float] = []
-    reference_s: list[float] = []
-    # Timed in turns of a block each, so that a change in the machine's load (it comes and goes over
-    # seconds) weighs on both sides of the ratio alike; within a block each runs warm, as in a service.
-    for _ in range(_REFERENCE_TURNS):
-        vectorised_s += _repeat(lambda i: _time_call(paper, inputs[i % len(inputs)]), budget_s / _REFERENCE_TURNS)
-        reference_s += _repeat(lambda i: _time_call(reference_paper, inputs[i % len(inputs)]),
-                               budget_s / _REFERENCE_TURNS)
-    speedup = float(np.median(reference_s) / np.median(vectorised_s))
-    return [
-        Case.of_samples("paper-vectorised", cells, people, "paper", vectorised_s, speedup),
-        Case.of_samples("paper-reference", cells, people, "reference", reference_s),
-    ]
+    first, each timed for the budget of every turn :meth:`run` takes: cases "paper-vectorised" (with its
+    speed-up) and "paper-reference"."""
+
+    def __init__(self, cells: int, people: int, seed: int = 0) -> None:
+        self.cells, self.people = cells, people
+        self._inputs = _node_views(Scene(cells, people, seed), _REFERENCE_ROUNDS)
+        self._paper = strategy("paper")
+        worst = max(max_difference(self._paper(v), reference_paper(v)) for v in self._inputs)
+        if not worst < AGREEMENT_TOLERANCE:
+            raise BenchmarkError(f"the paper strategy and its per-joint reference differ by {worst:.3g} "
+                                 f"(> {AGREEMENT_TOLERANCE:g}) on {cells} cells x {people} people")
+        self._vectorised_s: list[float] = []
+        self._reference_s: list[float] = []
+
+    def run(self, budget_s: float) -> None:
+        """One turn: each side for ``budget_s``, one after the other (each runs warm, as in a service)."""
+        inputs = self._inputs
+        self._vectorised_s += _repeat(lambda i: _time_call(self._paper, inputs[i % len(inputs)]), budget_s)
+        self._reference_s += _repeat(lambda i: _time_call(reference_paper, inputs[i % len(inputs)]), budget_s)
+
+    def cases(self) -> list[Case]:
+        speedup = float(np.median(self._reference_s) / np.median(self._vectorised_s))
+        return [
+            Case.of_samples("paper-vectorised", self.cells, self.people, "paper", self._vectorised_s, speedup),
+            Case.of_samples("paper-reference", self.cells, self.people, "reference", self._reference_s),
+        ]
 
 
 def _node_views(scene: Scene, rounds: int) -> list[Views]:
@@ -333,15 +356,22 @@ def run_merge_benchmark(
     configurations = list(dict.fromkeys(
         [size, *((c, people) for c in cell_counts), *((cells, p) for p in people_counts)]
     ))
-    jobs: list[tuple[str, Callable[[], list[Case]]]] = [
-        (f"paper against reference, {cells} x {people}",
-         lambda: measure_paper_against_reference(cells, people, budget_s)),
+    timers: list[tuple[str, FusedFrameTimer | ReferenceTimer]] = [
+        (f"paper against reference, {cells} x {people}", ReferenceTimer(cells, people)),
+        *((f"{name}, {c} cells x {p} people", FusedFrameTimer(name, c, p))
+          for c, p in configurations for name in STRATEGIES),
     ]
-    for c, p in configurations:
-        for name in STRATEGIES:
-            jobs.append((f"{name}, {c} cells x {p} people",
-                         lambda name=name, c=c, p=p: measure_fused_frame(name, c, p, budget_s)))
-    return run_jobs(jobs, progress)
+    # Every case takes its budget in turns spread over the whole run, so that a burst of load on the
+    # machine (it comes and goes over seconds) weighs on every case alike, and on none of them wholly.
+    turns = [(label, lambda timer=timer, last=turn == _TURNS - 1: _turn(timer, budget_s / _TURNS, last))
+             for turn in range(_TURNS) for label, timer in timers]
+    return run_jobs(turns, progress)
+
+
+def _turn(timer: FusedFrameTimer | ReferenceTimer, budget_s: float, last: bool) -> list[Case]:
+    """One turn of the timer; its cases after the last."""
+    timer.run(budget_s)
+    return timer.cases() if last else []
 
 
 def run_jobs(
