@@ -2,8 +2,8 @@
 
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
 its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
-with the way the person walks, and with the previous fused pose (which counts for much in a view that joins others
-settled on their labels). A tracker that changes its mind swaps the labels of the whole body from one
+with the way the person walks, and with the previous fused pose (which counts for much in a view that
+joins others settled on their labels). A tracker that changes its mind swaps the labels of the whole body from one
 frame to the next: where the limbs are clear enough to tell, that jump (or its absence) is surer than any
 one frame's cues. The decision has hysteresis per (cell, user).
 
@@ -41,8 +41,8 @@ _CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0, 1.0])
 # The previous fused pose's weight for a view that joins views settled on their labels: that pose is
 # theirs, not the joining view's own, and surer than any one frame's toes.
 _JOINING_WEIGHT = 4.0
-# A knee this far in front of the point halfway from hip to ankle (bent by about 15 degrees) is a sure cue,
-# and so is an elbow this far behind the point halfway from shoulder to wrist (bent by about 15 degrees).
+# A knee this far in front of the point halfway from hip to ankle (bent by about 14 degrees) is a sure cue,
+# and so is an elbow this far behind the point halfway from shoulder to wrist (bent by about 13 degrees).
 _KNEE_BEND_M = 0.05
 _ELBOW_BEND_M = 0.03
 # Arms held straight (within this of it), as they often are, say nothing of where the person faces.
