@@ -237,6 +237,22 @@ def test_a_tracker_that_turns_its_labels_with_the_person_is_corrected_within_a_f
     assert np.linalg.norm(fused[-1].positions[0, LEFT_HAND] - away[LEFT_HAND]) < 0.01
 
 
+def test_a_frame_fused_before_does_not_pull_a_walker_back():
+    # A walker at 1 m/s seen by the first cell only; 10 ms after its last frame, a merge brings another
+    # cell's frame (of someone else) and the first cell's last frame once more: the walker moves on.
+    fusion = WamtFusion(plain(filter="kalman"))
+    sensors = [[0.0, 1.0, -2.0], [3.0, 1.0, -2.0]]
+    first_only = np.stack([np.ones(N_JOINTS), np.zeros(N_JOINTS)])
+    for k in range(30):
+        t = k / 30
+        pose = standing(waist=(t, 1.0, 2.0))
+        last = fusion(views([pose, pose], sensors, conf=first_only, times=[t, t], t=t))
+    t_new = 29 / 30 + 0.010
+    again = fusion(views([pose, pose], sensors, conf=first_only, times=[29 / 30, t_new], t=t_new))
+    # As a new measurement the old frame would pull the walker back to where it was (here by half).
+    assert again.positions[0, WAIST, 0] - last.positions[0, WAIST, 0] == pytest.approx(0.010, abs=0.001)
+
+
 def test_an_old_view_is_brought_forward_with_the_person_s_motion():
     fusion = WamtFusion(plain(time_align=True, filter="kalman"))
     sensors = [[0.0, 1.0, -2.0], [0.5, 1.0, -2.0]]

@@ -42,7 +42,7 @@ from .kinematics import depths
 from .merge import Merged, Views
 from .mirror import MirrorDecisions
 from .refinement import CalibrationRefiner
-from .table import KeyedTable
+from .table import CellCodes, KeyedTable
 from .temporal import TRACK_DEFAULTS, Tracks, make_filter
 
 __all__ = ["FusionSettings", "WamtFusion"]
@@ -56,6 +56,11 @@ _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
 _MAX_SPEED_M_S = 4.0
+# A frame the filter has had before adds nothing new, and counting it again as a measurement makes the
+# estimate hop whenever the set of views changes within a few milliseconds. Where only such frames hold
+# a joint, the filter takes them as a hundred times less sure (ten times the noise): the joint stays
+# measured (not bridged) and hardly moves.
+_REFUSED_VARIANCE_FACTOR = 100.0
 
 
 @dataclass(frozen=True)
@@ -114,6 +119,9 @@ class WamtFusion:
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
         refine = self.settings.refine_calibration and reference
         self._refiner = CalibrationRefiner(reference) if refine else None
+        # The newest frame time of each cell fused so far, by the cell's code.
+        self._codes = CellCodes()
+        self._fused_until = np.zeros(0)
 
     def skeleton_profiles(self) -> dict[int, np.ndarray]:
         """The learned skeleton of every person tracked who has one: global id -> bone lengths (bones,)
@@ -176,12 +184,28 @@ class WamtFusion:
         unseen = np.isnan(measured[..., 0]).all(axis=1)
         if unseen.any():
             tracks = _as_one_body(tracks, unseen, dt_s)
+        refused = self._refused(views)
+        if refused.any():
+            fused_var = np.where(_only_held_by(refused, pconf), fused_var * _REFUSED_VARIANCE_FACTOR, fused_var)
         tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, tracks), now)
         if s.skeleton_profile:
             fused = self._hold_bones(rows, fused, fused_conf, now)
         return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
+
+    def _refused(self, views: Views) -> np.ndarray:
+        """(views,) bool: which views bring a frame this strategy has fused before (a node merges a cell's
+        latest frame until the next arrives); remembers the newest of each cell."""
+        codes = self._codes(views.view_cells)
+        if codes.size and codes.max() >= self._fused_until.size:
+            grown = np.full(codes.max() + 1, -math.inf)
+            grown[:self._fused_until.size] = self._fused_until
+            self._fused_until = grown
+        until = self._fused_until[codes]
+        # A merge's views are distinct cells.
+        self._fused_until[codes] = np.maximum(until, views.view_times)
+        return views.view_times <= until
 
     def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, now: float) -> None:
         columns = self._people.columns
@@ -268,6 +292,12 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * _ALONG_FLOOR
     velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1] * coast[:, None]
     return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
+
+
+def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """(P, J) bool: the joints some view holds and only the ``views`` (V,) hold; confidence (P, V, J)."""
+    held = confidence > 0
+    return held.any(axis=1) & ~(held & ~views[None, :, None]).any(axis=1)
 
 
 def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
