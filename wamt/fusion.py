@@ -60,7 +60,7 @@ _MAX_SPEED_M_S = 4.0
 # estimate hop whenever the set of views changes within a few milliseconds. Where only such frames hold
 # a joint, the filter takes them as a hundred times less sure (ten times the noise): the joint stays
 # measured (not bridged) and hardly moves.
-_REFUSED_VARIANCE_FACTOR = 100.0
+_FUSED_BEFORE_VARIANCE_FACTOR = 100.0
 
 
 @dataclass(frozen=True)
@@ -119,9 +119,9 @@ class WamtFusion:
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
         refine = self.settings.refine_calibration and reference
         self._refiner = CalibrationRefiner(reference) if refine else None
-        # The newest frame time of each cell fused so far, by the cell's code.
+        # The newest frame time of each cell fused so far (key: the cell's code).
         self._codes = CellCodes()
-        self._fused_until = np.zeros(0)
+        self._fused_until = KeyedTable({"time": -math.inf})
 
     def skeleton_profiles(self) -> dict[int, np.ndarray]:
         """The learned skeleton of every person tracked who has one: global id -> bone lengths (bones,)
@@ -184,9 +184,10 @@ class WamtFusion:
         unseen = np.isnan(measured[..., 0]).all(axis=1)
         if unseen.any():
             tracks = _as_one_body(tracks, unseen, dt_s)
-        refused = self._refused(views)
-        if refused.any():
-            fused_var = np.where(_only_held_by(refused, pconf), fused_var * _REFUSED_VARIANCE_FACTOR, fused_var)
+        fused_before = self._fused_before(views)
+        if fused_before.any():
+            fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
+                                 fused_var)
         tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, tracks), now)
@@ -194,17 +195,14 @@ class WamtFusion:
             fused = self._hold_bones(rows, fused, fused_conf, now)
         return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
 
-    def _refused(self, views: Views) -> np.ndarray:
+    def _fused_before(self, views: Views) -> np.ndarray:
         """(views,) bool: which views bring a frame this strategy has fused before (a node merges a cell's
         latest frame until the next arrives); remembers the newest of each cell."""
-        codes = self._codes(views.view_cells)
-        if codes.size and codes.max() >= self._fused_until.size:
-            grown = np.full(codes.max() + 1, -math.inf)
-            grown[:self._fused_until.size] = self._fused_until
-            self._fused_until = grown
-        until = self._fused_until[codes]
+        rows = self._fused_until.rows(self._codes(views.view_cells))
+        newest = self._fused_until.columns["time"]
+        until = newest[rows]
         # A merge's views are distinct cells.
-        self._fused_until[codes] = np.maximum(until, views.view_times)
+        newest[rows] = np.maximum(until, views.view_times)
         return views.view_times <= until
 
     def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, now: float) -> None:
