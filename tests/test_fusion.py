@@ -206,6 +206,24 @@ def test_a_view_joining_views_settled_on_their_labels_trusts_their_pose_over_its
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 
 
+def test_a_view_that_takes_a_person_over_under_a_new_id_goes_by_the_pose_of_the_view_gone():
+    # A person facing away from the sensor (+Z) steps back towards it (-Z) at 1 m/s. The tracker's first
+    # user has the labels right (the toes say so); it loses the person and finds them again as a new
+    # user with left and right swapped, feet and knees out of its view and arms straight: only the fused
+    # pose tells, and the walking direction says the swapped labels are right.
+    sensors = [[0.0, 1.0, -3.0]]
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    for k in range(30):
+        pose = standing(waist=(0.0, 1.0, 2.0 - k / 30), heading_deg=0.0)
+        fusion(views([pose], sensors, t=k / 30, local_ids=[[1]]))
+    no_legs = np.ones(N_JOINTS)
+    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+    for k in range(31, 37):
+        pose = standing(waist=(0.0, 1.0, 2.0 - k / 30), heading_deg=0.0)
+        fused = fusion(views([pose[MIRROR]], sensors, conf=no_legs, t=k / 30, local_ids=[[2]]))
+        assert np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]) < 0.05, k
+
+
 def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_before():
     # A walker heading +X, watched from ahead, is gone for 1.5 s and comes back facing -X, watched
     # from ahead again, labels right and feet out of view: the old walking direction would call the

@@ -3,9 +3,9 @@
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
 its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
 with the way the person walks, and with the previous fused pose (which counts for much in a view that
-joins others settled on their labels). A tracker that changes its mind swaps the labels of the whole body from one
-frame to the next: where the limbs are clear enough to tell, that jump (or its absence) is surer than any
-one frame's cues. The decision has hysteresis per (cell, user).
+joins others settled on their labels, or takes over from a view gone). A tracker that changes its mind
+swaps the labels of the whole body from one frame to the next: where the limbs are clear enough to tell,
+that jump (or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user).
 
 The decision is one compiled pass over the (person, view) pairs: a few dozen scalar operations per pair,
 which as array operations on a hundred pairs would cost far more in numpy's per-call overhead than in
@@ -38,8 +38,8 @@ _ELBOWS = np.array([joint_index(n) for n in ("left_elbow", "right_elbow")])
 _WRISTS = np.array([joint_index(n) for n in ("left_wrist", "right_wrist")])
 # Weights of the cues: toes, walking direction, previous fused pose, knees, elbows.
 _CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0, 1.0])
-# The previous fused pose's weight for a view that joins views settled on their labels: that pose is
-# theirs, not the joining view's own, and surer than any one frame's toes.
+# The previous fused pose's weight for a view that joins views settled on their labels (or takes over from
+# one gone): that pose is theirs, not the joining view's own, and surer than any one frame's toes.
 _JOINING_WEIGHT = 4.0
 # A knee this far in front of the point halfway from hip to ankle (bent by about 14 degrees) is a sure cue,
 # and so is an elbow this far behind the point halfway from shoulder to wrist (bent by about 13 degrees).
@@ -137,7 +137,11 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         was = was_mirrored[r] and not fresh[k]
         count = 0 if fresh[k] else merges[r]
         settled = count >= _SETTLE_MERGES
-        joining = not settled and settled_views[p] > 0
+        # A view that takes a person over from a view gone (a tracker that lost them and found them again
+        # under a new id) has the fused pose of that view to go by: at its first merge it trusts that pose
+        # as a view joining settled views does, and it settles at once.
+        taking_over = count == 0 and settled_views[p] == 0 and not math.isnan(predicted[0, p, _HIPS[0]])
+        joining = taking_over or (not settled and settled_views[p] > 0)
         evidence = _evidence(pos, predicted, velocity, p, v, joining)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
@@ -151,7 +155,8 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
             new_score = -_JUMP_SCORE if decided else _JUMP_SCORE
         else:
             decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
-        score[r], was_mirrored[r], last_s[r], merges[r] = new_score, decided, now, count + 1
+        score[r], was_mirrored[r], last_s[r] = new_score, decided, now
+        merges[r] = _SETTLE_MERGES if taking_over else count + 1
         for i in range(_LIMBS.size):
             joint = _LIMBS[i]
             for axis in range(3):
