@@ -224,6 +224,35 @@ def test_a_view_that_takes_a_person_over_under_a_new_id_goes_by_the_pose_of_the_
         assert np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]) < 0.05, k
 
 
+def test_a_view_taking_over_from_one_that_never_settled_goes_by_its_own_cues():
+    # A person stands with their back to the sensor. The tracker's first user, seen for one frame with
+    # straight limbs and no feet, gives no cue, so its swapped labels stand; its second user shows the
+    # feet, which say the labels are swapped: that first frame's pose is no reason to doubt them.
+    truth = standing(heading_deg=0.0)
+    sensors = [[0.0, 1.0, -1.0]]
+    fusion = WamtFusion(plain(unmirror=True))
+    no_feet = np.ones(N_JOINTS)
+    no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
+    fusion(views([truth[MIRROR]], sensors, conf=no_feet, t=0.0, local_ids=[[1]]))
+    fused = fusion(views([truth[MIRROR]], sensors, t=1 / 30, local_ids=[[2]]))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.05
+
+
+def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_few_frames():
+    # A person walking away from the sensor (+Z) at 1 m/s is found by a tracker that swaps the labels;
+    # feet and knees out of view, arms straight: only the walking direction tells.
+    sensors = [[0.0, 1.0, -1.0]]
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    no_legs = np.ones(N_JOINTS)
+    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+    errors_m = []
+    for k in range(12):
+        pose = standing(waist=(0.0, 1.0, 1.0 + k / 30), heading_deg=0.0)
+        fused = fusion(views([pose[MIRROR]], sensors, conf=no_legs, t=k / 30))
+        errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]))
+    assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
+
+
 def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_before():
     # A walker heading +X, watched from ahead, is gone for 1.5 s and comes back facing -X, watched
     # from ahead again, labels right and feet out of view: the old walking direction would call the

@@ -91,13 +91,17 @@ _PERSON_DEFAULTS = {
     # The waist's smoothed velocity (at most a sprinter's): views moved along a velocity that answered
     # quickly to them would feed back into it.
     "velocity_m_s": np.zeros(3),
+    # How many merges that velocity has followed (since the person was first seen, or back after a gap).
+    "followed": 0,
     **TRACK_DEFAULTS,
     "profile_started_s": math.nan,
     "bone_lengths_m": np.full(_BONES, math.nan),
     "learned": False,
 }
+# How much of the waist's filtered velocity each merge adds to the smoothed one.
+_FOLLOW_SHARE = 0.15
 # What a merge reads of each person's state.
-_TRACKED = ("last_s", "velocity_m_s", "position", "velocity", "unseen_s", "covariance")
+_TRACKED = ("last_s", "velocity_m_s", "followed", "position", "velocity", "unseen_s", "covariance")
 # How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
 # places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
 _RELAX_S = 0.1
@@ -157,10 +161,11 @@ class WamtFusion:
         predicted = _by_axis(tracks.predict(dt_s))
         # Someone back after more than a gap the filter bridges may have turned or stopped meanwhile: their
         # old pose and velocity would misplace their views and mislead the mirror decision.
-        velocity = person["velocity_m_s"]
+        velocity, followed = person["velocity_m_s"], person["followed"]
         back = dt_s > s.bridge_s
         if back.any():
             velocity = np.where(back[:, None], 0.0, velocity)
+            followed = np.where(back, 0, followed)
             predicted[:, back] = np.nan
         pos = _by_axis(views.positions)
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
@@ -190,7 +195,7 @@ class WamtFusion:
                                  fused_var)
         tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
-        self._store(rows, tracks, _followed(velocity, tracks), now)
+        self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, now)
         if s.skeleton_profile:
             fused = self._hold_bones(rows, fused, fused_conf, now)
         return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
@@ -205,13 +210,15 @@ class WamtFusion:
         newest[rows] = np.maximum(until, views.view_times)
         return views.view_times <= until
 
-    def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, now: float) -> None:
+    def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, followed: np.ndarray,
+               now: float) -> None:
         columns = self._people.columns
         columns["position"][rows] = tracks.position
         columns["velocity"][rows] = tracks.velocity
         columns["unseen_s"][rows] = tracks.unseen_s
         columns["covariance"][rows] = tracks.covariance
         columns["velocity_m_s"][rows] = velocity_m_s
+        columns["followed"][rows] = followed
         columns["last_s"][rows] = now
 
     def _forget(self, now: float) -> None:
@@ -298,14 +305,18 @@ def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     return held.any(axis=1) & ~(held & ~views[None, :, None]).any(axis=1)
 
 
-def _followed(velocity_m_s: np.ndarray, tracks: Tracks) -> np.ndarray:
-    """(P, 3) the people's smoothed velocity after the waist's filtered velocity of this merge."""
+def _followed(velocity_m_s: np.ndarray, followed: np.ndarray, tracks: Tracks) -> np.ndarray:
+    """(P, 3) the people's smoothed velocity after the waist's filtered velocity of this merge; followed
+    (P,) how many merges it has followed so far."""
     v = tracks.velocity[:, _WAIST]
     v = np.where(np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True) & np.isfinite(v), v, 0.0)
     speed = np.sqrt((v * v).sum(axis=-1, keepdims=True))
     if not (speed <= _MAX_SPEED_M_S).all():
         v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
-    return 0.85 * velocity_m_s + 0.15 * v
+    # A mean of what the filter has said so far (its first merge knows no velocity) until that weighs a
+    # merge less than the smoothing does: a blend with a zero nobody measured would lag for a second.
+    share = np.maximum(_FOLLOW_SHARE, 1.0 / np.maximum(followed, 1))[:, None]
+    return (1.0 - share) * velocity_m_s + share * v
 
 
 def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.ndarray:

@@ -83,6 +83,8 @@ class MirrorDecisions:
         self.bridge_s = bridge_s
         self._views = KeyedTable(_VIEW_DEFAULTS)
         self._codes = CellCodes()
+        # Per global person id: when a view settled on its labels last held them.
+        self._people = KeyedTable({"settled_s": -math.inf})
 
     def __call__(
         self, views: Views, pos: np.ndarray, velocity_m_s: np.ndarray, predicted: np.ndarray, now: float
@@ -97,14 +99,18 @@ class MirrorDecisions:
         rows = self._views.rows(keys)
         c = self._views.columns
         mirrored = np.empty(pair.size, dtype=np.bool_)
+        people = self._people.rows(views.person_ids)
+        settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
-                self.bridge_s, c["score"], c["mirrored"], c["last_s"], c["merges"], c["limbs"],
-                c["limb_noise"], mirrored)
+                self.bridge_s, settled_s[people], c["score"], c["mirrored"], c["last_s"], c["merges"],
+                c["limbs"], c["limb_noise"], mirrored)
+        settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
         return person[mirrored], view[mirrored]
 
     def forget(self, horizon_s: float) -> None:
         """Drop the decisions of views last seen before ``horizon_s``."""
         self._views.keep(self._views.columns["last_s"] >= horizon_s)
+        self._people.keep(self._people.columns["settled_s"] >= horizon_s)
 
 
 @numba.njit(cache=True)
@@ -118,12 +124,13 @@ def _pair_mean(a: float, b: float) -> float:
 
 
 @Kernel
-def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s,
+def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, settled_s,
             score, was_mirrored, last_s, merges, limbs, limb_noise, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
     pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
-    velocity: (people, 3); the table columns are indexed by row."""
+    velocity: (people, 3); settled_s: (people,) when a settled view last held each; the table columns
+    are indexed by row."""
     n = person.size
     # Who is back after a gap, and which views settled on their labels already (per person, how many).
     fresh = np.empty(n, dtype=np.bool_)
@@ -137,10 +144,12 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         was = was_mirrored[r] and not fresh[k]
         count = 0 if fresh[k] else merges[r]
         settled = count >= _SETTLE_MERGES
-        # A view that takes a person over from a view gone (a tracker that lost them and found them again
-        # under a new id) has the fused pose of that view to go by: at its first merge it trusts that pose
-        # as a view joining settled views does, and it settles at once.
-        taking_over = count == 0 and settled_views[p] == 0 and not math.isnan(predicted[0, p, _HIPS[0]])
+        # A view that takes a person over from a settled view gone (a tracker that lost them and found
+        # them again under a new id) has the fused pose of that view to go by: at its first merge it trusts
+        # that pose as a view joining settled views does, and it settles at once. A pose no settled view
+        # stood behind lately is no better than the view's own cues.
+        taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= bridge_s
+                       and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
         evidence = _evidence(pos, predicted, velocity, p, v, joining)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
