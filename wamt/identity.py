@@ -36,7 +36,8 @@ _CORE = np.array([joint_index(n) for n in ("torso", "waist", "neck", "left_hip",
 class IdentityParams:
     gate_m: float = 0.7
     keep_bonus_m: float = 0.3
-    confirm_after: int = 3
+    # One merge's flicker is nobody; from the second merge on, a person entering a view is reported.
+    confirm_after: int = 2
     lost_after_s: float = 0.5
     reidentify_m: float = 1.5
     search_speed_m_s: float = 1.5
