@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from wamt import quaternion
 from wamt.identity import IdentityParams, IdentityTracker
@@ -132,3 +133,59 @@ def test_two_cells_seeing_a_newcomer_in_the_same_merge_give_them_one_id():
                                frame("b", DT, {7: (3.1, 2.0), 8: (0.05, 2.0)})])
     assert out[0].tolist() == [1, 2]
     assert out[1].tolist() == [2, 1]
+
+
+# A sensor 1 m above the origin looking along +z, tracking skeletons out to 4.5 m in a 70 degree wide view;
+# one row per view of a merge.
+SENSOR = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 4.5, 70.0]])
+
+
+def test_a_body_hides_what_lies_behind_it_from_its_sensor_within_its_range():
+    from wamt.identity import behind_bodies
+
+    centres = np.array([[0.0, 1.0, 2.0]])
+    points = np.array([
+        [0.0, 1.0, 3.0],   # right behind
+        [0.35, 0.6, 3.5],  # behind, a little aside and lower: the body's shadow widens with distance
+        [0.0, 1.0, 2.1],   # the body itself, give or take its thickness
+        [0.0, 1.0, 1.0],   # in front of it
+        [1.0, 1.0, 3.0],   # beside its shadow
+        [0.0, 1.0, 5.0],   # behind, but beyond the sensor's reach
+    ])
+    assert behind_bodies(points, SENSOR, centres)[:, 0].tolist() == [True, True, False, False, False, False]
+    assert not behind_bodies(points, np.full((1, 8), np.nan), centres).any()
+    # A body near the sensor at the edge of its view hides a cone that partly leaves the view.
+    edge = np.array([[0.6, 1.0, 1.0]])
+    shadow = np.array([[1.5, 1.0, 2.5], [2.06, 1.0, 2.26]])
+    assert behind_bodies(shadow, SENSOR, edge)[:, 0].tolist() == [True, False]
+
+
+def hiding(tracker: IdentityTracker, t: float, users: dict[int, tuple[float, float]]) -> tuple[list, object]:
+    """One merge of cell "a" at the origin (SENSOR): the ids of its users, and the assignment."""
+    answer = tracker.assign(Sightings.of_frames([frame("a", t, users)]), t, SENSOR)
+    return answer.ids.tolist(), answer
+
+
+def test_a_person_hidden_behind_a_passer_by_stays_predicted_and_keeps_their_id():
+    tracker = IdentityTracker()
+    # Person A stands 3 m out; B steps in front of them from the side (the tracker drops A as B covers
+    # them), and walks on; A reappears, to the tracker a new user.
+    steps = [{1: (0.0, 3.0)}] * 10 + [{2: (0.25 - k * 0.01, 2.2)} for k in range(36)]
+    steps += [{2: (-0.6, 2.2), 3: (0.02, 3.0)}] * 5
+    out = [hiding(tracker, k * DT, users) for k, users in enumerate(steps)]
+    a = out[9][0][0]
+    assert {ids[0] for ids, _ in out[12:46]} == {a + 1}
+    # A, hidden, stays predicted for longer than someone merely unseen (lost_after_s) ...
+    for _, answer in out[11:46]:
+        assert answer.unseen.tolist() == [a] and answer.hidden.tolist() == [True]
+    # ... and is the same person when seen again.
+    assert out[-1][0] == [a + 1, a]
+
+
+def test_a_person_no_body_hides_is_lost_as_usual():
+    tracker = IdentityTracker()
+    steps = [{1: (0.0, 3.0)}] * 10 + [{2: (1.5, 2.6)}] * 30
+    out = [hiding(tracker, k * DT, users) for k, users in enumerate(steps)]
+    lost_at = next(k for k, (_, answer) in enumerate(out) if k > 10 and answer.unseen.size == 0)
+    assert (lost_at - 9) * DT == pytest.approx(IdentityParams().lost_after_s, abs=1.5 * DT)
+    assert not any(answer.hidden.any() for _, answer in out)

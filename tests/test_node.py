@@ -251,3 +251,32 @@ def test_learned_profiles_are_handed_to_the_nodes_below_under_their_own_ids():
     np.testing.assert_array_equal(handed["pc-b"][42], fusion.skeleton_profiles()[person])
     assert n.adopt_profiles({person: handed["pc-b"][42]}) == 1
     assert Node("x", {"a": Transform.identity()}, RATE, merge.strategy("paper")).profiles_for({"a"}) == {}
+
+
+def users_frame(t: float, users: dict[int, tuple[float, float, float]], seq: int) -> Frame:
+    """Cell "a"'s frame at time t: one user per local id, waist at the given point."""
+    ids = np.array(sorted(users))
+    return Frame.from_arrays(
+        "a", t, seq, ids, np.stack([rest_pose(users[u]) for u in ids]),
+        np.tile(quaternion.IDENTITY, (len(ids), N_JOINTS, 1)), np.ones((len(ids), N_JOINTS)),
+    )
+
+
+@pytest.mark.parametrize("front_x", [0.0, -1.5])
+def test_someone_hidden_behind_another_stays_in_the_output_and_keeps_their_id(front_x):
+    """B stands 1 m behind A (front_x 0) or clear of them (front_x -1.5) when the sensor loses B for 1 s."""
+    n = Node("root", {"a": Transform.identity()}, RATE, WamtFusion(FusionSettings()),
+             sensors={"a": sensor_model("kinect-v2")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    a, b = (front_x, 1.0, 2.0), (0.05, 1.0, 3.0)
+    script = [{1: a, 2: b}] * 15 + [{1: a}] * 30 + [{1: a, 3: b}] * 5
+    outputs = [n.submit(users_frame(k * PERIOD, users, k + 1), k * PERIOD) for k, users in enumerate(script)]
+    b_id = outputs[14].user_ids[np.argmax(outputs[14].positions[:, 0, 2])]
+    held = [b_id in out.user_ids for out in outputs[15:45]]
+    if front_x == 0.0:
+        assert all(held)
+        predicted = outputs[44].position_confidence[list(outputs[44].user_ids).index(b_id)]
+        assert (predicted == 0.25).all()
+        assert b_id in outputs[-1].user_ids and outputs[-1].n_users == 2
+    else:
+        # Nobody stands in the way: B walked out of sight, and is let go after the usual half second.
+        assert any(held) and not all(held[20:])

@@ -223,9 +223,9 @@ class TimedIdentityTracker(IdentityTracker):
 
     last_s: float = math.nan
 
-    def assign(self, sightings: Sightings, now: float) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
         started = time.perf_counter()
-        answer = super().assign(sightings, now)
+        answer = super().assign(sightings, now, sensors)
         self.last_s = time.perf_counter() - started
         return answer
 

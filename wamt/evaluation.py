@@ -94,8 +94,8 @@ class _RecordedIdentities(IdentityTracker):
         super().__init__()
         self.answers: list[Assignment] = []
 
-    def assign(self, sightings: Sightings, now: float) -> Assignment:
-        answer = super().assign(sightings, now)
+    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
+        answer = super().assign(sightings, now, sensors)
         self.answers.append(answer)
         return answer
 
@@ -108,7 +108,7 @@ class _ReplayedIdentities(IdentityTracker):
         super().__init__()
         self._answers = iter(answers)
 
-    def assign(self, sightings: Sightings, now: float) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
         return next(self._answers)
 
 

@@ -11,6 +11,10 @@ confirmed people are reported), *lost* when unseen for ``lost_after_s`` and then
 someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
 ``search_speed_m_s``, the longer they have been lost: they walked on out of sight), until they are
 forgotten after ``forget_after_s``.
+
+Where the node knows the cells' sensors, bodies hide one another: a person unseen but predicted behind a
+user's body, in view of that user's sensor, stays predicted, not lost, for up to ``hidden_keep_s`` while
+hidden so.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from .joints import joint_index
 from .pose import Sightings
 from .table import CellCodes, KeyedTable, pair_keys
 
-__all__ = ["Assignment", "IdentityParams", "IdentityTracker", "body_centres"]
+__all__ = ["Assignment", "IdentityParams", "IdentityTracker", "behind_bodies", "body_centres"]
 
 _CORE = np.array([joint_index(n) for n in ("torso", "waist", "neck", "left_hip", "right_hip")])
 
@@ -43,10 +47,37 @@ class IdentityParams:
     search_speed_m_s: float = 1.5
     forget_after_s: float = 3.0
     max_speed_m_s: float = 3.0
+    hidden_keep_s: float = 1.5
 
 
 # A cost no match may have: the gate's refusal, finite so that an assignment always exists.
 _FAR = 1e6
+
+# Seen from its sensor, a standing body hides what lies within this radius of its centre's line of sight on
+# the floor, scaled with distance (a torso and arms), and beyond it by more than this depth (a body's own
+# thickness and the trackers' depth noise).
+_HIDING_RADIUS_M = 0.3
+_HIDING_DEPTH_M = 0.15
+_FLOOR = np.array([0, 2])
+
+
+def behind_bodies(points: np.ndarray, sensors: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(k, users) whether each world point (k, 3) lies behind each user's body centre (users, 3) and in
+    view of that user's sensor (sensors (users, 8), as :meth:`IdentityTracker.assign` takes them), world
+    metres, on the floor plane (bodies stand upright, and their centres' heights vary with what the trackers
+    see); False where the sensor is unknown (NaN)."""
+    ray = centres[:, _FLOOR] - sensors[:, _FLOOR]
+    depth = np.linalg.norm(ray, axis=-1)
+    axis = ray / np.maximum(depth, 1e-9)[:, None]
+    offset = points[:, None, _FLOOR] - sensors[None, :, _FLOOR]
+    along = np.einsum("kuc,uc->ku", offset, axis)
+    across = np.linalg.norm(offset - along[..., None] * axis[None], axis=-1)
+    hides = (along > depth + _HIDING_DEPTH_M) & (across * depth < _HIDING_RADIUS_M * along)
+    view = sensors[:, 3:6][:, _FLOOR]
+    view = view / np.maximum(np.linalg.norm(view, axis=-1), 1e-9)[:, None]
+    distance = np.linalg.norm(offset, axis=-1)
+    in_view = np.einsum("kuc,uc->ku", offset, view) >= distance * np.cos(np.radians(sensors[:, 7] / 2))
+    return hides & in_view & (distance <= sensors[:, 6])
 
 
 def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
@@ -137,12 +168,14 @@ def _move(rows, centres, now, max_speed_m_s, centre, velocity, last_seen, hits):
 @dataclass(frozen=True, eq=False)
 class Assignment:
     """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
-    confirmed; ``unseen`` (k,) the confirmed people no cell saw in this merge who are not lost yet, and
-    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres."""
+    confirmed; ``unseen`` (k,) the confirmed people no cell saw in this merge who are not lost yet,
+    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres, and ``hidden`` (k,)
+    which of them are predicted behind someone's body, seen from a sensor."""
 
     ids: np.ndarray
     unseen: np.ndarray
     unseen_centres: np.ndarray
+    hidden: np.ndarray
 
 
 def _people_table() -> KeyedTable:
@@ -167,11 +200,15 @@ class IdentityTracker:
     _codes: CellCodes = field(default_factory=CellCodes)
     _next_id: int = 1
 
-    def assign(self, sightings: Sightings, now: float) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
         """The global id of each stacked user (-1 for users who are not yet confirmed people: they are left
-        out of the merge), and the people out of sight for less than ``lost_after_s``."""
+        out of the merge), and the people out of sight for less than ``lost_after_s`` (``hidden_keep_s``
+        while hidden). sensors: (views, 8) each view's sensor in world coordinates: position (3,) and view
+        axis (3,), skeleton range (metres) and horizontal field of view (degrees); NaN (or None for all)
+        where unknown."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
+        sensors = (np.full((sightings.n_views, 8), np.nan) if sensors is None else sensors)[sightings.view]
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
         paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
         before = self._pairing.columns["person"][paired]
@@ -189,9 +226,15 @@ class IdentityTracker:
         people = self._people.columns
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]
-        unseen = confirmed & (since > 0.0) & (since <= self.params.lost_after_s)
-        centres = people["centre"][unseen] + people["velocity"][unseen] * since[unseen, None]
-        return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen], centres)
+        p = self.params
+        unseen = np.flatnonzero(confirmed & (since > 0.0) & (since <= max(p.lost_after_s, p.hidden_keep_s)))
+        last = people["centre"][unseen]
+        predicted = last + people["velocity"][unseen] * since[unseen, None]
+        # Hidden where last seen or where predicted: a velocity from a body half in view is not much to go by.
+        hidden = (behind_bodies(last, sensors, centres) | behind_bodies(predicted, sensors, centres)).any(axis=1)
+        kept = (since[unseen] <= p.lost_after_s) | (hidden & (since[unseen] <= p.hidden_keep_s))
+        return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
+                          hidden[kept])
 
     def _match(
         self, view: np.ndarray, n_views: int, before: np.ndarray, centres: np.ndarray, now: float

@@ -70,7 +70,7 @@ class Node:
     _started: float | None = None
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
-    _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
+    _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 10)))
     # The cells that last saw each person (key: global id), as bits 1 << (cell code % 64).
     _last_seen_by: KeyedTable = field(default_factory=lambda: KeyedTable({"cells": np.int64(0)}))
     _codes: CellCodes = field(default_factory=CellCodes)
@@ -177,18 +177,19 @@ class Node:
     def _merge_frames(self, frames: list[Frame], silent: tuple[str, ...], now: float) -> Frame:
         """Merge ``frames``; ``silent``: the cells whose latest frame is no longer valid."""
         sightings = Sightings.of_frames(frames)
-        answer = self.identities.assign(sightings, now)
+        sensors = self._sensor_rows(sightings.cells)
+        answer = self.identities.assign(sightings, now, sensors[:, [0, 1, 2, 3, 4, 5, 8, 9]])
         ids = answer.ids
         # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
-        # sensor's view, or last seen by a cell that has gone silent, stay in the merge, and a strategy that
-        # can predict them (wamt bridges short gaps) keeps them in the output. Whoever walked out of every
-        # view goes.
-        kept = self._covered(answer.unseen_centres) | self._silenced(answer.unseen, silent)
+        # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
+        # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
+        # Whoever walked out of every view goes.
+        kept = self._covered(answer.unseen_centres) | answer.hidden | self._silenced(answer.unseen, silent)
         people = np.union1d(ids[ids >= 0], answer.unseen[kept])
         if people.size == 0:
             return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(sightings, ids, people, now)
+        views = self._gather(sightings, ids, people, np.isin(people, answer.unseen[answer.hidden]), sensors, now)
         self._pairs = (people, views.view_cells, views.local_ids)
         self._remember_cells(views, answer.unseen)
         m = self.strategy(views)
@@ -209,8 +210,10 @@ class Node:
             weights=m.weights[placed],
         )
 
-    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, now: float) -> Views:
-        """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen."""
+    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, hidden: np.ndarray,
+                sensors: np.ndarray, now: float) -> Views:
+        """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen;
+        hidden (people,): who is hidden behind someone; sensors: :meth:`_sensor_rows` of the views."""
         n_people, n_views = people.size, sightings.n_views
         seen = np.flatnonzero(ids >= 0)
         # The user in each (person, view) place, -1 for none: the tracker matches a person at most once per
@@ -229,7 +232,6 @@ class Node:
                 out[empty] = missing
             return out
 
-        sensors = self._sensor_rows(sightings.cells)
         return Views(
             arranged(sightings.positions, np.nan), arranged(sightings.rotations, np.nan),
             arranged(sightings.position_confidence, 0.0), arranged(sightings.rotation_confidence, 0.0),
@@ -241,6 +243,7 @@ class Node:
             noise_m=sensors[:, 6],
             noise_per_m2=sensors[:, 7],
             time=now,
+            hidden=hidden,
         )
 
     def _silenced(self, unseen: np.ndarray, silent: tuple[str, ...]) -> np.ndarray:
@@ -277,20 +280,22 @@ class Node:
         return covered
 
     def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:
-        """(views, 8) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m and
-        noise_per_m2; NaN for a cell with no sensor model."""
+        """(views, 10) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m,
+        noise_per_m2, skeleton range (metres) and horizontal field of view (degrees); NaN for a cell with
+        no sensor model."""
         transforms = tuple(map(self.world_from_cell.__getitem__, cells))
         models = tuple(map(self.sensors.get, cells))
         # The same cells mostly merge round after round, but the calibration can be replaced while the
         # node runs (state from the parent): the rows hold for the very transforms and models they came from.
         if not cells:
-            return np.zeros((0, 8))
+            return np.zeros((0, 10))
         if (transforms, models) != self._sensor_sources:
             has_model = np.array([m is not None for m in models])
             rows = np.concatenate((
                 np.stack([t.translation for t in transforms]),
                 quaternion.rotate(np.stack([t.rotation for t in transforms]), _VIEW_AXIS),
-                np.array([(m.noise_m, m.noise_per_m2) if m is not None else (np.nan, np.nan) for m in models]),
+                np.array([(m.noise_m, m.noise_per_m2, m.range_max_m, m.fov_h_deg) if m is not None
+                          else (np.nan,) * 4 for m in models]),
             ), axis=1)
             rows[~has_model] = np.nan
             rows.setflags(write=False)
