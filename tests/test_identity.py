@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wamt import quaternion
-from wamt.identity import IdentityParams, IdentityTracker
+from wamt.identity import IdentityParams, IdentityTracker, Sensors, behind_bodies
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.pose import Frame, Sightings
 
@@ -137,12 +137,10 @@ def test_two_cells_seeing_a_newcomer_in_the_same_merge_give_them_one_id():
 
 # A sensor 1 m above the origin looking along +z, tracking skeletons out to 4.5 m in a 70 degree wide view;
 # one row per view of a merge.
-SENSOR = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 4.5, 70.0]])
+SENSOR = Sensors(np.array([[0.0, 1.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([4.5]), np.array([70.0]))
 
 
 def test_a_body_hides_what_lies_behind_it_from_its_sensor_within_its_range():
-    from wamt.identity import behind_bodies
-
     centres = np.array([[0.0, 1.0, 2.0]])
     points = np.array([
         [0.0, 1.0, 3.0],   # right behind
@@ -153,7 +151,7 @@ def test_a_body_hides_what_lies_behind_it_from_its_sensor_within_its_range():
         [0.0, 1.0, 5.0],   # behind, but beyond the sensor's reach
     ])
     assert behind_bodies(points, SENSOR, centres)[:, 0].tolist() == [True, True, False, False, False, False]
-    assert not behind_bodies(points, np.full((1, 8), np.nan), centres).any()
+    assert not behind_bodies(points, Sensors.unknown(1), centres).any()
     # A body near the sensor at the edge of its view hides a cone that partly leaves the view.
     edge = np.array([[0.6, 1.0, 1.0]])
     shadow = np.array([[1.5, 1.0, 2.5], [2.06, 1.0, 2.26]])

@@ -23,7 +23,7 @@ from . import quaternion as quat
 from .calibration import Transform
 from .errors import WamtError
 from .gait import Gait
-from .identity import Assignment, IdentityTracker
+from .identity import Assignment, IdentityTracker, Sensors
 from .joints import N_JOINTS
 from .merge import STRATEGIES, Merged, Strategy, Views, strategy
 from .node import Node
@@ -223,7 +223,7 @@ class TimedIdentityTracker(IdentityTracker):
 
     last_s: float = math.nan
 
-    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
         started = time.perf_counter()
         answer = super().assign(sightings, now, sensors)
         self.last_s = time.perf_counter() - started

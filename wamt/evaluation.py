@@ -13,7 +13,7 @@ from . import merge, quaternion
 from . import node as node_module
 from .calibration import transform_frame
 from .clock import VirtualClock
-from .identity import Assignment, IdentityTracker
+from .identity import Assignment, IdentityTracker, Sensors
 from .joints import N_JOINTS, joint_index
 from .node import Node
 from .pose import Frame, Sightings
@@ -94,7 +94,7 @@ class _RecordedIdentities(IdentityTracker):
         super().__init__()
         self.answers: list[Assignment] = []
 
-    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
         answer = super().assign(sightings, now, sensors)
         self.answers.append(answer)
         return answer
@@ -108,7 +108,7 @@ class _ReplayedIdentities(IdentityTracker):
         super().__init__()
         self._answers = iter(answers)
 
-    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
         return next(self._answers)
 
 

@@ -31,7 +31,7 @@ from .joints import joint_index
 from .pose import Sightings
 from .table import CellCodes, KeyedTable, pair_keys
 
-__all__ = ["Assignment", "IdentityParams", "IdentityTracker", "behind_bodies", "body_centres"]
+__all__ = ["Assignment", "IdentityParams", "IdentityTracker", "Sensors", "behind_bodies", "body_centres"]
 
 _CORE = np.array([joint_index(n) for n in ("torso", "waist", "neck", "left_hip", "right_hip")])
 
@@ -61,23 +61,42 @@ _HIDING_DEPTH_M = 0.15
 _FLOOR = np.array([0, 2])
 
 
-def behind_bodies(points: np.ndarray, sensors: np.ndarray, centres: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True, eq=False)
+class Sensors:
+    """One sensor per view (or per user), world coordinates: positions (n, 3) metres, axes (n, 3) unit view
+    directions, range_m (n,) the farthest it tracks skeletons, fov_h_deg (n,) its horizontal field of
+    view; NaN where no single sensor stands behind a view (a node below)."""
+
+    positions: np.ndarray
+    axes: np.ndarray
+    range_m: np.ndarray
+    fov_h_deg: np.ndarray
+
+    @classmethod
+    def unknown(cls, n: int) -> Sensors:
+        return cls(np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan), np.full(n, np.nan))
+
+    def __getitem__(self, index: np.ndarray) -> Sensors:
+        return Sensors(self.positions[index], self.axes[index], self.range_m[index], self.fov_h_deg[index])
+
+
+def behind_bodies(points: np.ndarray, sensors: Sensors, centres: np.ndarray) -> np.ndarray:
     """(k, users) whether each world point (k, 3) lies behind each user's body centre (users, 3) and in
-    view of that user's sensor (sensors (users, 8), as :meth:`IdentityTracker.assign` takes them), world
-    metres, on the floor plane (bodies stand upright, and their centres' heights vary with what the trackers
-    see); False where the sensor is unknown (NaN)."""
-    ray = centres[:, _FLOOR] - sensors[:, _FLOOR]
+    view of that user's sensor (users,), world metres, on the floor plane (bodies stand upright, and their
+    centres' heights vary with what the trackers see); False where the sensor is unknown."""
+    at = sensors.positions[:, _FLOOR]
+    ray = centres[:, _FLOOR] - at
     depth = np.linalg.norm(ray, axis=-1)
     axis = ray / np.maximum(depth, 1e-9)[:, None]
-    offset = points[:, None, _FLOOR] - sensors[None, :, _FLOOR]
+    offset = points[:, None, _FLOOR] - at[None]
     along = np.einsum("kuc,uc->ku", offset, axis)
     across = np.linalg.norm(offset - along[..., None] * axis[None], axis=-1)
     hides = (along > depth + _HIDING_DEPTH_M) & (across * depth < _HIDING_RADIUS_M * along)
-    view = sensors[:, 3:6][:, _FLOOR]
-    view = view / np.maximum(np.linalg.norm(view, axis=-1), 1e-9)[:, None]
+    looking = sensors.axes[:, _FLOOR]
+    looking = looking / np.maximum(np.linalg.norm(looking, axis=-1), 1e-9)[:, None]
     distance = np.linalg.norm(offset, axis=-1)
-    in_view = np.einsum("kuc,uc->ku", offset, view) >= distance * np.cos(np.radians(sensors[:, 7] / 2))
-    return hides & in_view & (distance <= sensors[:, 6])
+    in_view = np.einsum("kuc,uc->ku", offset, looking) >= distance * np.cos(np.radians(sensors.fov_h_deg / 2))
+    return hides & in_view & (distance <= sensors.range_m)
 
 
 def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
@@ -200,15 +219,13 @@ class IdentityTracker:
     _codes: CellCodes = field(default_factory=CellCodes)
     _next_id: int = 1
 
-    def assign(self, sightings: Sightings, now: float, sensors: np.ndarray | None = None) -> Assignment:
+    def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
         """The global id of each stacked user (-1 for users who are not yet confirmed people: they are left
         out of the merge), and the people out of sight for less than ``lost_after_s`` (``hidden_keep_s``
-        while hidden). sensors: (views, 8) each view's sensor in world coordinates: position (3,) and view
-        axis (3,), skeleton range (metres) and horizontal field of view (degrees); NaN (or None for all)
-        where unknown."""
+        while hidden). sensors: each view's sensor (None: none known)."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
-        sensors = (np.full((sightings.n_views, 8), np.nan) if sensors is None else sensors)[sightings.view]
+        sensors = (Sensors.unknown(sightings.n_views) if sensors is None else sensors)[sightings.view]
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
         paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
         before = self._pairing.columns["person"][paired]

@@ -18,7 +18,7 @@ from . import merge, quaternion
 from .calibration import Transform, transform_frame
 from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
-from .identity import IdentityTracker
+from .identity import IdentityTracker, Sensors
 from .merge import ProfilingStrategy, Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
@@ -178,7 +178,8 @@ class Node:
         """Merge ``frames``; ``silent``: the cells whose latest frame is no longer valid."""
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
-        answer = self.identities.assign(sightings, now, sensors[:, [0, 1, 2, 3, 4, 5, 8, 9]])
+        answer = self.identities.assign(
+            sightings, now, Sensors(sensors[:, 0:3], sensors[:, 3:6], sensors[:, 8], sensors[:, 9]))
         ids = answer.ids
         # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
