@@ -96,6 +96,15 @@ def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
     assert out[9][0].tolist() == [1] and out[-1][0].tolist() == [1]
 
 
+def test_someone_back_after_being_lost_is_confirmed_afresh_under_their_old_id():
+    # One merge's flicker is nobody, new or known: the first merge back is not reported.
+    out = gone_and_back(30, (0.4, 2.0))
+    assert [ids[0].tolist() for ids in out[-5:]] == [[-1], [1], [1], [1], [1]]
+    # Unseen for a moment only (not lost), they are reported at once.
+    out = gone_and_back(5, (0.1, 2.0))
+    assert [ids[0].tolist() for ids in out[-5:]] == [[1]] * 5
+
+
 def test_someone_lost_for_longer_is_looked_for_farther_away():
     # Lost for 2 s (beyond the 0.5 s of being merely unseen), they may have walked on out of sight.
     assert gone_and_back(60, (2.6, 2.0))[-1][0].tolist() == [1]

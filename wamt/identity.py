@@ -9,8 +9,8 @@ near is a newcomer, whom the other cells seeing them in the same merge join by p
 A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges (only
 confirmed people are reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
 someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
-``search_speed_m_s``, the longer they have been lost: they walked on out of sight), until they are
-forgotten after ``forget_after_s``.
+``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and confirmed afresh,
+until they are forgotten after ``forget_after_s``.
 
 Where the node knows the cells' sensors, bodies hide one another: a person unseen but predicted behind a
 user's body, in view of that user's sensor, stays predicted, not lost, for up to ``hidden_keep_s`` while
@@ -40,12 +40,12 @@ _CORE = np.array([joint_index(n) for n in ("torso", "waist", "neck", "left_hip",
 class IdentityParams:
     gate_m: float = 0.7
     keep_bonus_m: float = 0.3
-    # One merge's flicker is nobody; from the second merge on, a person entering a view is reported.
+    # One merge's flicker is nobody, new or found again; from the second merge on, a person is reported.
     confirm_after: int = 2
     lost_after_s: float = 0.5
     reidentify_m: float = 1.5
     search_speed_m_s: float = 1.5
-    forget_after_s: float = 3.0
+    forget_after_s: float = 6.0
     max_speed_m_s: float = 3.0
     hidden_keep_s: float = 1.5
 
@@ -156,9 +156,11 @@ def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested)
 
 
 @Kernel
-def _move(rows, centres, now, max_speed_m_s, centre, velocity, last_seen, hits):
+def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, last_seen, hidden_s, hits):
     """Each person (table rows) to the mean of the centres (users, 3) of the users who are them (rows
-    (users,)), with a velocity smoothed from the step and bounded by max_speed_m_s; in place."""
+    (users,)), with a velocity smoothed from the step and bounded by max_speed_m_s; someone back after
+    more than lost_after_s neither seen nor kept hidden (hidden_s: when last kept so) starts counting
+    merges (hits) and their velocity afresh; in place."""
     counts = np.zeros(centre.shape[0], dtype=np.int64)
     totals = np.zeros(centre.shape)
     for u in range(rows.size):
@@ -170,6 +172,9 @@ def _move(rows, centres, now, max_speed_m_s, centre, velocity, last_seen, hits):
             continue
         x, y, z = totals[k, 0] / counts[k], totals[k, 1] / counts[k], totals[k, 2] / counts[k]
         dt = now - last_seen[k]
+        if hits[k] > 0 and now - max(last_seen[k], hidden_s[k]) > lost_after_s:
+            hits[k] = 0
+            velocity[k, 0], velocity[k, 1], velocity[k, 2] = 0.0, 0.0, 0.0
         if hits[k] > 0 and dt > 1e-3:
             sx, sy, sz = (x - centre[k, 0]) / dt, (y - centre[k, 1]) / dt, (z - centre[k, 2]) / dt
             speed = math.sqrt(sx * sx + sy * sy + sz * sz)
@@ -198,7 +203,8 @@ class Assignment:
 
 
 def _people_table() -> KeyedTable:
-    return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hits": 0})
+    return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hidden_s": -math.inf,
+                       "hits": 0})
 
 
 def _pairing_table() -> KeyedTable:
@@ -209,7 +215,8 @@ def _pairing_table() -> KeyedTable:
 class IdentityTracker:
     """Global ids for the users of many cells, kept from merge to merge.
 
-    State: the people (key: global id; their centre and velocity, when last seen, in how many merges)
+    State: the people (key: global id; their centre and velocity, when last seen, when last kept hidden,
+    in how many merges since found or found again)
     and the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id).
     """
 
@@ -250,6 +257,7 @@ class IdentityTracker:
         # Hidden where last seen or where predicted: a velocity from a body half in view is not much to go by.
         hidden = (behind_bodies(last, sensors, centres) | behind_bodies(predicted, sensors, centres)).any(axis=1)
         kept = (since[unseen] <= p.lost_after_s) | (hidden & (since[unseen] <= p.hidden_keep_s))
+        people["hidden_s"][unseen[kept & hidden]] = now
         return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
                           hidden[kept])
 
@@ -320,8 +328,8 @@ class IdentityTracker:
     def _update(self, rows: np.ndarray, centres: np.ndarray, now: float) -> None:
         """Move the people seen to the mean of their sightings, smoothing their velocity."""
         people = self._people.columns
-        _move(rows, centres, now, self.params.max_speed_m_s, people["centre"], people["velocity"],
-              people["last_seen"], people["hits"])
+        _move(rows, centres, now, self.params.max_speed_m_s, self.params.lost_after_s, people["centre"],
+              people["velocity"], people["last_seen"], people["hidden_s"], people["hits"])
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
