@@ -196,3 +196,26 @@ def test_a_person_no_body_hides_is_lost_as_usual():
     lost_at = next(k for k, (_, answer) in enumerate(out) if k > 10 and answer.unseen.size == 0)
     assert (lost_at - 9) * DT == pytest.approx(IdentityParams().lost_after_s, abs=1.5 * DT)
     assert not any(answer.hidden.any() for _, answer in out)
+
+
+def sized_frame(t: float, users: dict[int, tuple[float, float, float]]) -> Frame:
+    """Cell "a"'s frame: one user per local id, (x, z, scale): waist at floor position (x, z), a rest pose
+    scaled by ``scale``."""
+    ids = np.array(sorted(users))
+    rest = rest_pose((0.0, 1.0, 0.0)) - [0.0, 1.0, 0.0]
+    poses = np.stack([rest * users[u][2] + [users[u][0], users[u][2], users[u][1]] for u in ids])
+    return Frame.from_arrays("a", t, 0, ids, poses, np.tile(quaternion.IDENTITY, (len(ids), N_JOINTS, 1)),
+                             np.ones((len(ids), N_JOINTS)))
+
+
+def test_two_people_lost_together_are_told_apart_by_their_size_when_they_come_back():
+    tracker = IdentityTracker()
+    tall, short = (-1.0, 2.0, 1.1), (1.0, 2.0, 0.9)
+    steps = [(k * DT, [sized_frame(k * DT, {1: tall, 2: short})]) for k in range(60)]
+    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(60, 120)]
+    # Back after 2 s, each where the other was last seen.
+    back = {3: (0.9, 2.0, 1.1), 4: (-0.9, 2.0, 0.9)}
+    steps += [(k * DT, [sized_frame(k * DT, back)]) for k in range(120, 125)]
+    out = run(tracker, steps)
+    assert out[59][0].tolist() == [1, 2]
+    assert out[-1][0].tolist() == [1, 2]

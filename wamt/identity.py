@@ -12,6 +12,9 @@ someone appears within ``reidentify_m`` of where they were predicted to be (fart
 ``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and confirmed afresh,
 until they are forgotten after ``forget_after_s``.
 
+People lost together are told apart by their size as well: the lengths of a few bones, learned from
+every sighting, weigh in the re-identification of someone lost.
+
 Where the node knows the cells' sensors, bodies hide one another: a person unseen but predicted behind a
 user's body, in view of that user's sensor, stays predicted, not lost, for up to ``hidden_keep_s`` while
 hidden so.
@@ -99,6 +102,39 @@ def behind_bodies(points: np.ndarray, sensors: Sensors, centres: np.ndarray) -> 
     return hides & in_view & (distance <= sensors.range_m)
 
 
+# Bones whose lengths tell people apart where their positions cannot (both lost for seconds): the spine,
+# upper arms, thighs and shins, as (parent, child) joints. (Strategy wamt's skeleton profile belongs to the
+# merge; association comes before any merge, for every strategy.)
+_SIZE_BONES = np.array([[joint_index(a), joint_index(b)] for a, b in (
+    ("waist", "torso"), ("torso", "neck"), ("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow"),
+    ("left_hip", "left_knee"), ("right_hip", "right_knee"), ("left_knee", "left_ankle"),
+    ("right_knee", "right_ankle"))])
+# A person's bone lengths: the mean of their sightings, a running mean once there are this many.
+_SIZE_SAMPLES = 300.0
+# A size is told from at least this many bones seen at both ends; a difference in size (the mean log
+# ratio of bone lengths) costs a re-identification this many metres per unit.
+_SIZE_MIN_BONES = 3
+_SIZE_COST_M = 15.0
+
+
+def _bone_lengths(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
+    """(users, bones) metres: each user's _SIZE_BONES lengths, NaN where an end is not tracked."""
+    a, b = _SIZE_BONES[:, 0], _SIZE_BONES[:, 1]
+    tracked = (position_confidence[:, a] >= 1.0) & (position_confidence[:, b] >= 1.0)
+    return np.where(tracked, np.linalg.norm(positions[:, b] - positions[:, a], axis=-1), np.nan)
+
+
+def _size_mismatch(lengths: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """(users, people) |mean log ratio| of users' bone lengths (users, bones) to people's (people, bones),
+    0 where fewer than _SIZE_MIN_BONES are known on both."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.log(lengths[:, None, :] / known[None, :, :])
+    both = np.isfinite(ratio)
+    count = both.sum(axis=-1)
+    mean = np.where(both, ratio, 0.0).sum(axis=-1) / np.maximum(count, 1)
+    return np.where(count >= _SIZE_MIN_BONES, np.abs(mean), 0.0)
+
+
 def body_centres(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
     """(users, 3) metres from positions (users, joints, 3) and their confidence (users, joints): mean of
     the tracked core joints (all tracked joints if no core joint is)."""
@@ -130,9 +166,10 @@ def _mean_of(positions, confidence, u, joints, out):
 
 
 @Kernel
-def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested):
+def _nearest(centres, predicted, kept, gate, bonus, extra, view, cost, rows, contested):
     """Into cost (users, people): each user's distance from each person's predicted centre (less the
-    bonus for the person the user was paired with, kept[u]), _FAR beyond the person's gate; into rows
+    bonus for the person the user was paired with, kept[u]) plus extra (users, people) metres, _FAR where
+    the distance is beyond the person's gate; into rows
     (users,): the nearest person within the gate, -1 for none; into contested (views,): the views where
     two users are nearest to the same person."""
     n_users, n_people = cost.shape
@@ -146,7 +183,7 @@ def _nearest(centres, predicted, kept, gate, bonus, view, cost, rows, contested)
             distance = math.sqrt(dx * dx + dy * dy + dz * dz)
             if kept[u] == k:
                 distance -= bonus
-            cost[u, k] = distance if distance <= gate[k] else _FAR
+            cost[u, k] = distance + extra[u, k] if distance <= gate[k] else _FAR
             if cost[u, k] < least:
                 nearest, least = k, cost[u, k]
         rows[u] = nearest if least < _FAR else -1
@@ -189,6 +226,31 @@ def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, las
         hits[k] += 1
 
 
+@Kernel
+def _learn_sizes(rows, positions, confidence, bones, most, known, samples):
+    """Fold each user's lengths of ``bones`` (B, 2) joint pairs, where both ends are tracked, into the
+    person they are (rows (users,)): known (people, B) metres, the mean of their sightings (a running mean
+    after ``most``), and samples (people, B) how many; in place."""
+    total = np.zeros(known.shape)
+    count = np.zeros(known.shape)
+    for u in range(rows.size):
+        for b in range(bones.shape[0]):
+            i, j = bones[b, 0], bones[b, 1]
+            if confidence[u, i] >= 1.0 and confidence[u, j] >= 1.0:
+                dx = positions[u, j, 0] - positions[u, i, 0]
+                dy = positions[u, j, 1] - positions[u, i, 1]
+                dz = positions[u, j, 2] - positions[u, i, 2]
+                total[rows[u], b] += math.sqrt(dx * dx + dy * dy + dz * dz)
+                count[rows[u], b] += 1.0
+    for k in range(known.shape[0]):
+        for b in range(known.shape[1]):
+            if count[k, b] > 0:
+                n = min(samples[k, b], most)
+                mean = total[k, b] / count[k, b]
+                known[k, b] = mean if n == 0 else (known[k, b] * n + mean) / (n + 1)
+                samples[k, b] += 1.0
+
+
 @dataclass(frozen=True, eq=False)
 class Assignment:
     """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
@@ -204,7 +266,8 @@ class Assignment:
 
 def _people_table() -> KeyedTable:
     return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hidden_s": -math.inf,
-                       "hits": 0})
+                       "hits": 0, "bones_m": np.full(len(_SIZE_BONES), np.nan),
+                       "bone_samples": np.zeros(len(_SIZE_BONES))})
 
 
 def _pairing_table() -> KeyedTable:
@@ -216,7 +279,7 @@ class IdentityTracker:
     """Global ids for the users of many cells, kept from merge to merge.
 
     State: the people (key: global id; their centre and velocity, when last seen, when last kept hidden,
-    in how many merges since found or found again)
+    in how many merges since found or found again, their bone lengths and from how many sightings)
     and the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id).
     """
 
@@ -236,7 +299,7 @@ class IdentityTracker:
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
         paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
         before = self._pairing.columns["person"][paired]
-        rows = self._match(sightings.view, sightings.n_views, before, centres, now)
+        rows = self._match(sightings, before, centres, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
         self._pairing.columns["person"][paired] = ids
@@ -246,7 +309,7 @@ class IdentityTracker:
             current = np.zeros(len(self._pairing), dtype=bool)
             current[paired] = True
             self._pairing.keep(current)
-        self._update(rows, centres, now)
+        self._update(rows, centres, sightings, now)
         people = self._people.columns
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]
@@ -261,11 +324,10 @@ class IdentityTracker:
         return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
                           hidden[kept])
 
-    def _match(
-        self, view: np.ndarray, n_views: int, before: np.ndarray, centres: np.ndarray, now: float
-    ) -> np.ndarray:
+    def _match(self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, now: float) -> np.ndarray:
         """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
         id of the person each user was paired with in the last merge, -1 for none."""
+        view = sightings.view
         people = self._people.columns
         n_users, n_people = centres.shape[0], len(self._people)
         if n_users == 0 or n_people == 0:
@@ -279,12 +341,18 @@ class IdentityTracker:
         lost_s = unseen - self.params.lost_after_s
         gate = np.where(lost_s > 0, self.params.reidentify_m + self.params.search_speed_m_s * lost_s,
                         self.params.gate_m)
+        # Where someone lost may be is vague: their size tells them apart from others lost as well.
+        extra = np.zeros((n_users, n_people))
+        lost = np.flatnonzero(lost_s > 0)
+        if lost.size:
+            lengths = _bone_lengths(sightings.positions, sightings.position_confidence)
+            extra[:, lost] = _SIZE_COST_M * _size_mismatch(lengths, people["bones_m"][lost])
         cost = np.empty((n_users, n_people))
         rows = np.empty(n_users, dtype=np.int64)
         # Distinct nearest people within a view reach the lower bound (the sum of row minima), so they are
         # the optimal assignment; only a view where two users want the same person needs solving.
-        contested = np.zeros(n_views, dtype=np.bool_)
-        _nearest(centres, predicted, kept, gate, self.params.keep_bonus_m, view, cost, rows, contested)
+        contested = np.zeros(sightings.n_views, dtype=np.bool_)
+        _nearest(centres, predicted, kept, gate, self.params.keep_bonus_m, extra, view, cost, rows, contested)
         for v in np.flatnonzero(contested):
             mine = np.flatnonzero(view == v)
             users_of_v, chosen = linear_sum_assignment(cost[mine])
@@ -325,11 +393,14 @@ class IdentityTracker:
         rows[strangers] = self._people.find(ids[owner])
         return rows
 
-    def _update(self, rows: np.ndarray, centres: np.ndarray, now: float) -> None:
-        """Move the people seen to the mean of their sightings, smoothing their velocity."""
+    def _update(self, rows: np.ndarray, centres: np.ndarray, sightings: Sightings, now: float) -> None:
+        """Move the people seen to the mean of their sightings, smoothing their velocity, and learn their
+        bone lengths."""
         people = self._people.columns
         _move(rows, centres, now, self.params.max_speed_m_s, self.params.lost_after_s, people["centre"],
               people["velocity"], people["last_seen"], people["hidden_s"], people["hits"])
+        _learn_sizes(rows, sightings.positions, sightings.position_confidence, _SIZE_BONES, _SIZE_SAMPLES,
+                     people["bones_m"], people["bone_samples"])
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
