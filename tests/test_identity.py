@@ -160,7 +160,9 @@ def test_a_body_hides_what_lies_behind_it_from_its_sensor_within_its_range():
         [0.0, 1.0, 5.0],   # behind, but beyond the sensor's reach
     ])
     assert behind_bodies(points, SENSOR, centres)[:, 0].tolist() == [True, True, False, False, False, False]
-    assert not behind_bodies(points, Sensors.unknown(1), centres).any()
+    # A view with no single sensor behind it (a node below).
+    unknown = Sensors(np.full((1, 3), np.nan), np.full((1, 3), np.nan), np.full(1, np.nan), np.full(1, np.nan))
+    assert not behind_bodies(points, unknown, centres).any()
     # A body near the sensor at the edge of its view hides a cone that partly leaves the view.
     edge = np.array([[0.6, 1.0, 1.0]])
     shadow = np.array([[1.5, 1.0, 2.5], [2.06, 1.0, 2.26]])

@@ -75,10 +75,6 @@ class Sensors:
     range_m: np.ndarray
     fov_h_deg: np.ndarray
 
-    @classmethod
-    def unknown(cls, n: int) -> Sensors:
-        return cls(np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan), np.full(n, np.nan))
-
     def __getitem__(self, index: np.ndarray) -> Sensors:
         return Sensors(self.positions[index], self.axes[index], self.range_m[index], self.fov_h_deg[index])
 
@@ -295,7 +291,6 @@ class IdentityTracker:
         while hidden). sensors: each view's sensor (None: none known)."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
-        sensors = (Sensors.unknown(sightings.n_views) if sensors is None else sensors)[sightings.view]
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
         paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
         before = self._pairing.columns["person"][paired]
@@ -317,8 +312,11 @@ class IdentityTracker:
         unseen = np.flatnonzero(confirmed & (since > 0.0) & (since <= max(p.lost_after_s, p.hidden_keep_s)))
         last = people["centre"][unseen]
         predicted = last + people["velocity"][unseen] * since[unseen, None]
-        # Hidden where last seen or where predicted: a velocity from a body half in view is not much to go by.
-        hidden = (behind_bodies(last, sensors, centres) | behind_bodies(predicted, sensors, centres)).any(axis=1)
+        hidden = np.zeros(unseen.size, dtype=bool)
+        if unseen.size and sensors is not None:
+            # Where last seen or where predicted: a velocity from a body half in view is not much to go by.
+            users = sensors[sightings.view]
+            hidden = (behind_bodies(last, users, centres) | behind_bodies(predicted, users, centres)).any(axis=1)
         kept = (since[unseen] <= p.lost_after_s) | (hidden & (since[unseen] <= p.hidden_keep_s))
         people["hidden_s"][unseen[kept & hidden]] = now
         return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
