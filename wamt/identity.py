@@ -113,11 +113,20 @@ _SIZE_MIN_BONES = 3
 _SIZE_COST_M = 15.0
 
 
-def _bone_lengths(positions: np.ndarray, position_confidence: np.ndarray) -> np.ndarray:
-    """(users, bones) metres: each user's _SIZE_BONES lengths, NaN where an end is not tracked."""
-    a, b = _SIZE_BONES[:, 0], _SIZE_BONES[:, 1]
-    tracked = (position_confidence[:, a] >= 1.0) & (position_confidence[:, b] >= 1.0)
-    return np.where(tracked, np.linalg.norm(positions[:, b] - positions[:, a], axis=-1), np.nan)
+@Kernel
+def _bone_lengths(positions, confidence, bones, out):
+    """Into out (users, B): each user's lengths of ``bones`` (B, 2) joint pairs, metres, NaN where an end is
+    not tracked."""
+    for u in range(out.shape[0]):
+        for b in range(bones.shape[0]):
+            i, j = bones[b, 0], bones[b, 1]
+            if confidence[u, i] >= 1.0 and confidence[u, j] >= 1.0:
+                dx = positions[u, j, 0] - positions[u, i, 0]
+                dy = positions[u, j, 1] - positions[u, i, 1]
+                dz = positions[u, j, 2] - positions[u, i, 2]
+                out[u, b] = math.sqrt(dx * dx + dy * dy + dz * dz)
+            else:
+                out[u, b] = math.nan
 
 
 def _size_mismatch(lengths: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -223,20 +232,16 @@ def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, las
 
 
 @Kernel
-def _learn_sizes(rows, positions, confidence, bones, most, known, samples):
-    """Fold each user's lengths of ``bones`` (B, 2) joint pairs, where both ends are tracked, into the
-    person they are (rows (users,)): known (people, B) metres, the mean of their sightings (a running mean
-    after ``most``), and samples (people, B) how many; in place."""
+def _learn_sizes(rows, lengths, most, known, samples):
+    """Fold each user's bone lengths (users, B; NaN where unknown) into the person they are (rows (users,)):
+    known (people, B) metres, the mean of their sightings (a running mean after ``most``), and samples
+    (people, B) how many; in place."""
     total = np.zeros(known.shape)
     count = np.zeros(known.shape)
     for u in range(rows.size):
-        for b in range(bones.shape[0]):
-            i, j = bones[b, 0], bones[b, 1]
-            if confidence[u, i] >= 1.0 and confidence[u, j] >= 1.0:
-                dx = positions[u, j, 0] - positions[u, i, 0]
-                dy = positions[u, j, 1] - positions[u, i, 1]
-                dz = positions[u, j, 2] - positions[u, i, 2]
-                total[rows[u], b] += math.sqrt(dx * dx + dy * dy + dz * dz)
+        for b in range(lengths.shape[1]):
+            if math.isfinite(lengths[u, b]):
+                total[rows[u], b] += lengths[u, b]
                 count[rows[u], b] += 1.0
     for k in range(known.shape[0]):
         for b in range(known.shape[1]):
@@ -294,7 +299,9 @@ class IdentityTracker:
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
         paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
         before = self._pairing.columns["person"][paired]
-        rows = self._match(sightings, before, centres, now)
+        lengths = np.empty((sightings.n_users, len(_SIZE_BONES)))
+        _bone_lengths(sightings.positions, sightings.position_confidence, _SIZE_BONES, lengths)
+        rows = self._match(sightings, before, centres, lengths, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
         self._pairing.columns["person"][paired] = ids
@@ -304,7 +311,7 @@ class IdentityTracker:
             current = np.zeros(len(self._pairing), dtype=bool)
             current[paired] = True
             self._pairing.keep(current)
-        self._update(rows, centres, sightings, now)
+        self._update(rows, centres, lengths, now)
         people = self._people.columns
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]
@@ -322,9 +329,12 @@ class IdentityTracker:
         return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
                           hidden[kept])
 
-    def _match(self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, now: float) -> np.ndarray:
+    def _match(
+        self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, lengths: np.ndarray, now: float
+    ) -> np.ndarray:
         """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
-        id of the person each user was paired with in the last merge, -1 for none."""
+        id of the person each user was paired with in the last merge, -1 for none; lengths: the users'
+        bone lengths."""
         view = sightings.view
         people = self._people.columns
         n_users, n_people = centres.shape[0], len(self._people)
@@ -343,7 +353,6 @@ class IdentityTracker:
         extra = np.zeros((n_users, n_people))
         lost = np.flatnonzero(lost_s > 0)
         if lost.size:
-            lengths = _bone_lengths(sightings.positions, sightings.position_confidence)
             extra[:, lost] = _SIZE_COST_M * _size_mismatch(lengths, people["bones_m"][lost])
         cost = np.empty((n_users, n_people))
         rows = np.empty(n_users, dtype=np.int64)
@@ -391,14 +400,13 @@ class IdentityTracker:
         rows[strangers] = self._people.find(ids[owner])
         return rows
 
-    def _update(self, rows: np.ndarray, centres: np.ndarray, sightings: Sightings, now: float) -> None:
+    def _update(self, rows: np.ndarray, centres: np.ndarray, lengths: np.ndarray, now: float) -> None:
         """Move the people seen to the mean of their sightings, smoothing their velocity, and learn their
-        bone lengths."""
+        bone lengths (users, bones)."""
         people = self._people.columns
         _move(rows, centres, now, self.params.max_speed_m_s, self.params.lost_after_s, people["centre"],
               people["velocity"], people["last_seen"], people["hidden_s"], people["hits"])
-        _learn_sizes(rows, sightings.positions, sightings.position_confidence, _SIZE_BONES, _SIZE_SAMPLES,
-                     people["bones_m"], people["bone_samples"])
+        _learn_sizes(rows, lengths, _SIZE_SAMPLES, people["bones_m"], people["bone_samples"])
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
