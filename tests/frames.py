@@ -118,15 +118,21 @@ def decode(datagram: bytes) -> dict:
 
 
 def reassemble(documents: list[dict]) -> dict[tuple[str, int], dict]:
-    """Per (node, frame): header fields and, per person id, the joint arrays in joint order."""
+    """Per (node, frame): header fields and, per person id, the joint arrays in joint order. Every frame
+    must be whole but each node's newest, which a receiving window may have closed on mid-frame: that one
+    is left out if a part is missing."""
     frames: dict[tuple[str, int], list[dict]] = {}
     for doc in documents:
         frames.setdefault((doc["node"], doc["frame"]), []).append(doc)
+    newest = {node: max(f for n, f in frames if n == node) for node, _ in frames}
     result = {}
     for key, docs in frames.items():
         docs.sort(key=lambda d: d["part"][0])
         count = docs[0]["part"][1]
-        assert [d["part"] for d in docs] == [[k, count] for k in range(count)]
+        whole = [d["part"] for d in docs] == [[k, count] for k in range(count)]
+        if not whole and key[1] == newest[key[0]]:
+            continue
+        assert whole, f"frame {key}: parts {[d['part'] for d in docs]} of {count}"
         people: dict[int, dict[str, list]] = {}
         for doc in docs:
             for obj in doc["people"]:

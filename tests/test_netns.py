@@ -132,6 +132,11 @@ def tree_config(tmp_path: Path) -> Path:
     return path
 
 
+def clock_s(hh_mm_ss: str) -> int:
+    hh, mm, ss = (int(x) for x in hh_mm_ss.split(":"))
+    return hh * 3600 + mm * 60 + ss
+
+
 def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tracking(hosts, tmp_path):
     config = tree_config(tmp_path)
     ns = {"pc-center": hosts["1"], "pc-left": hosts["2"], "pc-right": hosts["3"]}
@@ -178,9 +183,11 @@ def test_a_node_killed_and_restarted_mid_stream_rejoins_while_the_rest_keeps_tra
     assert epoch_of(root_log) > 0
     rejoined = [m for m in re.finditer(r"(\d\d:\d\d:\d\d) INFO wamt.link: root-children: child pc-left", root_log)]
     assert len(rejoined) == 2, root_log
-    hh, mm, ss = (int(x) for x in rejoined[1].group(1).split(":"))
-    local = time.localtime(restarted)
-    delay_s = (hh * 3600 + mm * 60 + ss) - (local.tm_hour * 3600 + local.tm_min * 60 + local.tm_sec)
-    print(f"pc-left rejoined {delay_s} s (log clock, 1 s resolution) after its restart")
+    # From the restarted node's first log line, not from its launch: starting Python and importing take
+    # seconds of their own on a loaded machine.
+    started = re.search(r"^(\d\d:\d\d:\d\d) ", tree.log("pc-left"), re.M)
+    assert started, tree.log("pc-left")
+    delay_s = (clock_s(rejoined[1].group(1)) - clock_s(started.group(1))) % 86400
+    print(f"pc-left rejoined {delay_s} s (log clock, 1 s resolution) after it started")
     assert delay_s <= 2
     assert "cells 1/1 alive" in tree.log("pc-left")

@@ -280,3 +280,44 @@ def test_someone_hidden_behind_another_stays_in_the_output_and_keeps_their_id(fr
     else:
         # Nobody stands in the way: B walked out of sight, and is let go after the usual half second.
         assert any(held) and not all(held[20:])
+
+
+def two_views() -> Node:
+    """Sensors a and b at the origin, a looking along +Z, b turned 80 degrees towards +X: between 35 and 45
+    degrees from +Z neither sees anyone."""
+    turned = Transform(quaternion.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(80.0)), np.zeros(3))
+    return Node("root", {"a": Transform.identity(), "b": turned}, RATE, WamtFusion(FusionSettings()),
+                sensors={"a": sensor_model("kinect-v2"), "b": sensor_model("kinect-v2")},
+                identities=IdentityTracker(IdentityParams(confirm_after=1)))
+
+
+def test_someone_who_left_every_view_does_not_come_back_by_being_predicted_into_one():
+    """A walker leaves a's view at 2.4 m/s towards b's; b shows nobody where they are predicted."""
+    n = two_views()
+    outputs = []
+    for k in range(40):
+        x = 0.45 + 0.08 * k
+        seen = (x, 1.0, 3.0) if x <= 2.05 else None
+        n.submit(frame("b", k * PERIOD, seq=k + 1), k * PERIOD)
+        outputs.append(n.submit(frame("a", k * PERIOD, *([seen] if seen else []), seq=k + 1), k * PERIOD))
+    present = [out.n_users == 1 for out in outputs]
+    gone = present.index(False)
+    assert 20 <= gone <= 24
+    # Predicted on, they would enter b's view (beyond 2.9 m) 0.35 s after a lost them: within the bridge.
+    assert not any(present[gone:])
+
+
+@pytest.mark.parametrize(("degrees", "held"), [(35.5, True), (40.0, False)])
+def test_someone_dropped_just_outside_a_view_as_calibrated_is_bridged(degrees, held):
+    """A bystander 3 m away at this angle from a's axis (its view ends at 35 degrees, but a calibration a
+    degree off would move that edge), whom a's tracker reports and then loses for five frames."""
+    n = two_views()
+    at = (3.0 * np.tan(np.radians(degrees)), 1.0, 3.0)
+    outputs = []
+    for k in range(30):
+        n.submit(frame("b", k * PERIOD, seq=k + 1), k * PERIOD)
+        seen = not 15 <= k < 20
+        outputs.append(n.submit(frame("a", k * PERIOD, *([at] if seen else []), seq=k + 1), k * PERIOD))
+    kept = [out.n_users == 1 for out in outputs[15:20]]
+    assert all(kept) if held else not any(kept)
+    assert outputs[-1].n_users == 1

@@ -28,6 +28,9 @@ __all__ = ["Node", "NodeStats"]
 
 DEADLINE_PERIODS = 1.5
 _VIEW_AXIS = np.array([0.0, 0.0, 1.0])
+# Where a view ends is known only as well as the cell's calibration: a degree off is common, and a person
+# predicted just outside a view may well be inside it.
+_VIEW_EDGE_SLACK_DEG = 1.0
 VALID_PERIODS = 2.0
 
 
@@ -185,10 +188,13 @@ class Node:
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
         # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
         # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
-        # Whoever walked out of every view goes.
-        kept = self._covered(answer.unseen_centres) | answer.hidden | self._silenced(answer.unseen, silent)
+        # Whoever walked out of every view goes, and does not come back by being predicted into a view that
+        # shows nobody there: they are not there (they turned, or stopped).
+        covered = self._covered(answer.unseen_centres) & np.isin(answer.unseen, self._pairs[0])
+        kept = covered | answer.hidden | self._silenced(answer.unseen, silent)
         people = np.union1d(ids[ids >= 0], answer.unseen[kept])
         if people.size == 0:
+            self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, now, self._sequence)
         views = self._gather(sightings, ids, people, np.isin(people, answer.unseen[answer.hidden]), sensors, now)
         self._pairs = (people, views.view_cells, views.local_ids)
@@ -271,13 +277,15 @@ class Node:
         table.columns["cells"][rows] = cells[seen]
 
     def _covered(self, points: np.ndarray) -> np.ndarray:
-        """(k,) whether world points (k, 3) lie in the view of a cell whose sensor model is known."""
+        """(k,) whether world points (k, 3) lie in the view of a cell whose sensor model is known, as far as
+        its calibration tells."""
         covered = np.zeros(points.shape[0], dtype=bool)
         if points.shape[0] == 0:
             return covered
         for cell, model in self.sensors.items():
             if cell in self.world_from_cell:
-                covered |= model.covers(self.world_from_cell[cell].inverse().apply_points(points))
+                in_cell = self.world_from_cell[cell].inverse().apply_points(points)
+                covered |= model.covers(in_cell, _VIEW_EDGE_SLACK_DEG)
         return covered
 
     def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:

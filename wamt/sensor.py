@@ -38,16 +38,17 @@ class SensorModel:
     inferred_noise_factor: float = 3.0
     rate_hz: float = 30.0
 
-    def covers(self, points_s: np.ndarray) -> np.ndarray:
+    def covers(self, points_s: np.ndarray, margin_deg: float = 0.0) -> np.ndarray:
         """(...) whether sensor-frame points (..., 3) (+Z the view direction) lie in the field of view
-        and the skeleton range."""
+        (widened by margin_deg on every side) and the skeleton range."""
         depth = points_s[..., 2]
         in_front = depth > 1e-6
         safe = np.where(in_front, depth, 1e-6)
         az = np.degrees(np.abs(np.arctan2(points_s[..., 0], safe)))
         el = np.degrees(np.abs(np.arctan2(points_s[..., 1], safe)))
         in_range = (depth >= self.range_min_m) & (depth <= self.range_max_m)
-        return in_front & in_range & (az <= self.fov_h_deg / 2) & (el <= self.fov_v_deg / 2)
+        return (in_front & in_range & (az <= self.fov_h_deg / 2 + margin_deg)
+                & (el <= self.fov_v_deg / 2 + margin_deg))
 
 
 # Field of view, skeleton range and latency from the sensors' specifications and published measurements
