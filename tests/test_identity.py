@@ -20,16 +20,18 @@ def rest_pose(waist) -> np.ndarray:
     return np.stack([place(j) for j in range(N_JOINTS)])
 
 
-def frame(cell: str, t: float, users: dict[int, tuple[float, float]]) -> Frame:
-    """A cell's frame with one user per local id, waist at floor position (x, z)."""
+def frame(cell: str, t: float, users: dict[int, tuple[float, float]], clear: float = 1.0) -> Frame:
+    """A cell's frame with one user per local id, waist at floor position (x, z); the first ``clear`` share
+    of each user's joints tracked, the others inferred."""
     if not users:
         return Frame.empty(cell, t, 0)
     ids = np.array(sorted(users))
+    confidence = np.where(np.arange(N_JOINTS) < round(clear * N_JOINTS), 1.0, 0.5)
     return Frame.from_arrays(
         cell, t, 0, ids,
         np.stack([rest_pose((users[u][0], 1.0, users[u][1])) for u in ids]),
         np.tile(quaternion.IDENTITY, (len(ids), N_JOINTS, 1)),
-        np.ones((len(ids), N_JOINTS)),
+        np.tile(confidence, (len(ids), 1)),
     )
 
 
@@ -44,10 +46,12 @@ def run(tracker: IdentityTracker, steps) -> list[list[np.ndarray]]:
     return [assign(tracker, t, frames) for t, frames in steps]
 
 
-def test_people_are_reported_once_confirmed():
+@pytest.mark.parametrize(("clear", "reported"), [(0.5, [[-1], [-1], [1], [1]]), (0.7, [[1], [1], [1], [1]])])
+def test_people_are_reported_once_confirmed_or_at_once_when_seen_clearly(clear, reported):
+    """Half the body inferred: confirmed after three merges; 70 % tracked: no flicker, reported at once."""
     tracker = IdentityTracker(IdentityParams(confirm_after=3))
-    out = run(tracker, [(k * DT, [frame("a", k * DT, {7: (0.0, 2.0)})]) for k in range(4)])
-    assert [ids[0].tolist() for ids in out] == [[-1], [-1], [1], [1]]
+    out = run(tracker, [(k * DT, [frame("a", k * DT, {7: (0.0, 2.0)}, clear)]) for k in range(4)])
+    assert [ids[0].tolist() for ids in out] == reported
 
 
 def test_a_walker_keeps_one_id_from_one_cell_into_the_next():
@@ -81,13 +85,14 @@ def test_two_people_passing_close_keep_their_ids():
     assert first[0][0] != first[0][1]
 
 
-def gone_and_back(gone_frames: int, back_at: tuple[float, float]) -> list[list[np.ndarray]]:
-    """The ids of a person seen for 10 frames at (0, 2), then by no cell, then as a new user at back_at."""
+def gone_and_back(gone_frames: int, back_at: tuple[float, float], clear: float = 1.0) -> list[list[np.ndarray]]:
+    """The ids of a person seen for 10 frames at (0, 2), then by no cell, then as a new user at back_at,
+    the ``clear`` share of their joints tracked."""
     tracker = IdentityTracker()
     back = 10 + gone_frames
     steps = [(k * DT, [frame("a", k * DT, {1: (0.0, 2.0)})]) for k in range(10)]
     steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(10, back)]
-    steps += [(k * DT, [frame("a", k * DT, {2: back_at})]) for k in range(back, back + 5)]
+    steps += [(k * DT, [frame("a", k * DT, {2: back_at}, clear)]) for k in range(back, back + 5)]
     return run(tracker, steps)
 
 
@@ -97,8 +102,8 @@ def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
 
 
 def test_someone_back_after_being_lost_is_confirmed_afresh_under_their_old_id():
-    # One merge's flicker is nobody, new or known: the first merge back is not reported.
-    out = gone_and_back(30, (0.4, 2.0))
+    # One merge's flicker is nobody, new or known: the first merge back, half inferred, is not reported.
+    out = gone_and_back(30, (0.4, 2.0), clear=0.5)
     assert [ids[0].tolist() for ids in out[-5:]] == [[-1], [1], [1], [1], [1]]
     # Unseen for a moment only (not lost), they are reported at once.
     out = gone_and_back(5, (0.1, 2.0))

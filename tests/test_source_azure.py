@@ -113,9 +113,9 @@ def test_an_import_replays_and_exports_through_the_recording(tmp_path):
     assert main(["import", str(out), "--azure", str(path)]) == 0
     assert read_header(out).rate_hz == pytest.approx(30.0, rel=1e-4)
     merged = fuse_recording(out, strategy=merge.strategy("paper"))
-    # A person is reported once the node has seen them in two merges (IdentityParams.confirm_after).
-    assert len({f.timestamp for f in merged}) == 20 and merged[0].n_users == 0
-    assert all(f.n_users == 1 for f in merged[1:])
+    # Every joint tracked: no flicker, the person is reported from the first merge on.
+    assert len({f.timestamp for f in merged}) == 20
+    assert all(f.n_users == 1 for f in merged)
     head = joint_index("head")
     x, y, z = body()["joint_positions"][AZURE.index("HEAD")]
     np.testing.assert_allclose(merged[5].positions[0, head], [-x / 1000, -y / 1000, z / 1000], atol=1e-4)

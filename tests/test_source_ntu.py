@@ -284,10 +284,8 @@ def test_a_two_camera_performance_fuses_into_one_person_matching_the_truth(tmp_p
     merged = fuse_recording(out, world, strategy=merge.strategy("paper"))
     # After the last frames the node merges once more at its deadline, from the same (still valid) frames.
     assert len({f.timestamp for f in merged}) == N_FRAMES
-    # A person is reported once the node has seen them in two merges (IdentityParams.confirm_after).
-    assert merged[0].n_users == 0
+    # Clearly seen (IdentityParams.confirm_clear_share), the person is reported from the first merge on.
     start = merged[0].timestamp
-    merged = merged[1:]
     assert {tuple(f.user_ids.tolist()) for f in merged} == {(merged[0].user_ids[0],)}
     mapped = KINECT_V2.mapped
     for frame in merged:

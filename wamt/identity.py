@@ -6,8 +6,9 @@ cells of a merge at once). A cell keeps the person it was paired with before whi
 inside the gate, so identities do not hop between people who pass close by. A user no known person is
 near is a newcomer, whom the other cells seeing them in the same merge join by position.
 
-A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges (only
-confirmed people are reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
+A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges or seen
+clearly (``confirm_clear_share`` of the joints tracked, not inferred) in one (only confirmed people are
+reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
 someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
 ``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and confirmed afresh,
 until they are forgotten after ``forget_after_s``.
@@ -44,7 +45,9 @@ class IdentityParams:
     gate_m: float = 0.7
     keep_bonus_m: float = 0.3
     # One merge's flicker is nobody, new or found again; from the second merge on, a person is reported.
+    # A body a tracker sees this share of clearly (not inferred) is no flicker: reported at once.
     confirm_after: int = 2
+    confirm_clear_share: float = 0.6
     lost_after_s: float = 0.5
     reidentify_m: float = 1.5
     search_speed_m_s: float = 1.5
@@ -313,6 +316,8 @@ class IdentityTracker:
             self._pairing.keep(current)
         self._update(rows, centres, lengths, now)
         people = self._people.columns
+        clear = (sightings.position_confidence >= 1.0).mean(axis=1) >= self.params.confirm_clear_share
+        people["hits"][rows[clear]] = np.maximum(people["hits"][rows[clear]], self.params.confirm_after)
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]
         p = self.params
