@@ -169,6 +169,25 @@ def test_ctrl_c_stops_cleanly_with_exit_0():
     assert "Traceback" not in rest
 
 
+def test_ctrl_c_in_the_middle_of_other_work_exits_130_without_a_traceback():
+    # long-run simulates ten minutes: far from done when interrupted.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wamt.cli", "eval", "long-run"], stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 30
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if "evaluating" in line or not line:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=30)
+    assert proc.returncode == 130, "".join(lines) + rest
+    assert "interrupted" in rest and "Traceback" not in rest
+
+
 def test_adapters_verb_lists_installed_adapters_with_options():
     out = subprocess.run([sys.executable, "-m", "wamt.cli", "adapters"], capture_output=True, text=True)
     assert out.returncode == 0

@@ -12,8 +12,10 @@ from ..errors import WamtError
 
 __all__ = ["main"]
 
-# Exit codes: 0 done, 1 failed, 2 usage or configuration error (argparse uses 2 as well).
+# Exit codes: 0 done, 1 failed, 2 usage or configuration error (argparse uses 2 as well), 130 interrupted
+# (128 + SIGINT, as shells report it).
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 # The verb modules of this package, in the order ``wamt --help`` lists them.
 VERB_MODULES = (
@@ -46,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one verb; returns the exit code (0 done, 1 failed, 2 usage or configuration error)."""
+    """Run one verb; returns the exit code (0 done, 1 failed, 2 usage or configuration error, 130
+    interrupted)."""
     args = _parser().parse_args(argv)
     logging.basicConfig(
         stream=sys.stderr,
@@ -59,3 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WamtError as err:
         log.error("%s", err)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        # Ctrl-C before a verb handles it itself (serve, once serving, stops cleanly): during start-up,
+        # compiling the kernels on a first run, or in the middle of an eval.
+        log.info("interrupted")
+        return EXIT_INTERRUPTED
