@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 
 from wamt import compiled, fusion, identity, joint_fusion, mirror, temporal
@@ -10,13 +14,25 @@ from wamt.merge import strategy
 from wamt.warmup import warm_up
 
 KERNELS = [mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place, identity._centres,
-           identity._nearest, identity._move]
+           identity._nearest, identity._move, identity._bone_lengths, identity._learn_sizes]
 
 
 def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():
     assert all(isinstance(k, compiled.Kernel) for k in KERNELS)
     warm_up()
     assert [len(k.compiled.signatures) for k in KERNELS] == [1] * len(KERNELS)
+
+
+def test_a_first_start_says_it_is_compiling_before_the_wait(tmp_path):
+    """An empty numba cache, as on a fresh install: the wait is announced, then timed."""
+    out = subprocess.run(
+        [sys.executable, "-c", "import logging; logging.basicConfig(level=logging.INFO); "
+         "from wamt.warmup import warm_up; warm_up()"],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+    )
+    assert out.returncode == 0, out.stderr
+    announced, timed = out.stderr.find("compiling the merge kernels"), out.stderr.find("compiled the merge")
+    assert 0 <= announced < timed, out.stderr
 
 
 def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
