@@ -28,10 +28,18 @@ class Kernel:
         functools.update_wrapper(self, function)
 
     def __call__(self, *args: Any) -> Any:
-        ready = [np.require(a, requirements="CW") if isinstance(a, np.ndarray) else a for a in args]
+        ready = [_ready(a) for a in args]
         result = self.compiled(*ready)
         for given, passed in zip(args, ready):
             if passed is not given and given.flags.writeable:
                 np.copyto(given, passed)
         return result
 
+
+
+def _ready(a: Any) -> Any:
+    """``a`` in the one form, or as it is: checking the flags costs a fifth of what np.require does, and a
+    merge makes dozens of kernel calls."""
+    if isinstance(a, np.ndarray) and not (a.flags.c_contiguous and a.flags.writeable):
+        return np.require(a, requirements="CW")
+    return a
