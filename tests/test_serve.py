@@ -151,17 +151,21 @@ def test_serve_with_unknown_adapter_exits_2_listing_the_installed_ones():
     assert "carrier-pigeon" in out.stderr and "osc" in out.stderr and "udp-json" in out.stderr
 
 
-def test_ctrl_c_stops_cleanly_with_exit_0():
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "wamt.cli", "serve"], stderr=subprocess.PIPE, text=True
-    )
+def started_until(marker: str, *verb: str) -> tuple[subprocess.Popen, list[str]]:
+    """``wamt VERB...`` running, once its stderr has shown ``marker`` (at most 30 s); the lines so far."""
+    proc = subprocess.Popen([sys.executable, "-m", "wamt.cli", *verb], stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 30
     lines = []
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         lines.append(line)
-        if "frames/s" in line or not line:
+        if marker in line or not line:
             break
+    return proc, lines
+
+
+def test_ctrl_c_stops_cleanly_with_exit_0():
+    proc, lines = started_until("frames/s", "serve")
     proc.send_signal(signal.SIGINT)
     _, rest = proc.communicate(timeout=30)
     assert proc.returncode == 0, "".join(lines) + rest
@@ -171,16 +175,7 @@ def test_ctrl_c_stops_cleanly_with_exit_0():
 
 def test_ctrl_c_in_the_middle_of_other_work_exits_130_without_a_traceback():
     # long-run simulates ten minutes: far from done when interrupted.
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "wamt.cli", "eval", "long-run"], stderr=subprocess.PIPE, text=True
-    )
-    deadline = time.monotonic() + 30
-    lines = []
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        lines.append(line)
-        if "evaluating" in line or not line:
-            break
+    proc, lines = started_until("evaluating", "eval", "long-run")
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     _, rest = proc.communicate(timeout=30)
