@@ -36,7 +36,6 @@ class Kernel:
         return result
 
 
-
 def _ready(a: Any) -> Any:
     """``a`` in the one form, or as it is: checking the flags costs a fifth of what np.require does, and a
     merge makes dozens of kernel calls."""
