@@ -122,9 +122,10 @@ def reassemble(documents: list[dict]) -> dict[tuple[str, int], dict]:
     must be whole but each node's newest, which a receiving window may have closed on mid-frame: that one
     is left out if a part is missing."""
     frames: dict[tuple[str, int], list[dict]] = {}
+    newest: dict[str, int] = {}
     for doc in documents:
         frames.setdefault((doc["node"], doc["frame"]), []).append(doc)
-    newest = {node: max(f for n, f in frames if n == node) for node, _ in frames}
+        newest[doc["node"]] = max(newest.get(doc["node"], doc["frame"]), doc["frame"])
     result = {}
     for key, docs in frames.items():
         docs.sort(key=lambda d: d["part"][0])
