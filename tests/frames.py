@@ -6,8 +6,10 @@ import asyncio
 import json
 import math
 import threading
+from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from wamt import quaternion as q
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
@@ -172,6 +174,15 @@ class LoopThread:
     def settle(self, seconds: float = 0.05) -> None:
         """Let the loop process pending I/O for a moment."""
         asyncio.run_coroutine_threadsafe(asyncio.sleep(seconds), self.loop).result(seconds + 5.0)
+
+    def wait_until(self, condition: Callable[[], bool], failure: Callable[[], str], rounds: int = 200) -> None:
+        """Let the loop run, 20 ms at a time, until ``condition()`` holds; after ``rounds`` of it, fail the
+        test with ``failure()``."""
+        for _ in range(rounds):
+            if condition():
+                return
+            self.settle(0.02)
+        pytest.fail(failure())
 
     def close(self) -> None:
         self.loop.call_soon_threadsafe(self.loop.stop)

@@ -126,11 +126,8 @@ def server(loop: LoopThread):
 
 
 def wait_for_clients(loop: LoopThread, adapter: VrpnAdapter, count: int) -> None:
-    for _ in range(100):
-        if len(adapter.connections) == count:
-            return
-        loop.settle(0.02)
-    pytest.fail(f"{len(adapter.connections)} clients connected, expected {count}")
+    loop.wait_until(lambda: len(adapter.connections) == count,
+                    lambda: f"{len(adapter.connections)} clients connected, expected {count}", rounds=100)
 
 
 def check_reports(frame: Frame, reports: list, user: int = 0, device: str = "Tracker0") -> None:

@@ -35,11 +35,8 @@ def server(loop: LoopThread):
 
 
 def wait_for_clients(loop: LoopThread, adapter: WebSocketAdapter, count: int) -> None:
-    for _ in range(200):
-        if len(adapter.clients) == count:
-            return
-        loop.settle(0.02)
-    pytest.fail(f"{len(adapter.clients)} clients, expected {count}")
+    loop.wait_until(lambda: len(adapter.clients) == count,
+                    lambda: f"{len(adapter.clients)} clients, expected {count}")
 
 
 def test_clients_receive_each_frame_as_one_valid_document(loop, server) -> None:
