@@ -268,3 +268,12 @@ def test_table_has_a_row_per_strategy_and_dashes_for_undefined():
     assert lines[0].startswith("| strategy | MPJPE mm |")
     assert lines[2].startswith("| paper | 0.0 | – | 1.000 |")
     assert lines[3].startswith("| broken | 0.0 | – |")
+
+
+def test_table_tells_a_miss_of_the_completeness_and_swap_targets_from_a_pass():
+    # 0.9895 (under the 0.99 target) and 0.00137 (over 0.001) must not round to the targets themselves.
+    table = format_table({"wamt": {"completeness": 0.9895, "lr_swap_rate": 0.00137}})
+    header, _, row = table.splitlines()
+    cells = dict(zip(header.split(" | "), row.split(" | ")))
+    assert cells["complete"] == "0.9895"
+    assert cells["L/R swaps"] == "0.00137"

@@ -60,15 +60,16 @@ _CORE = np.array([joint_index(f"{s}_{j}") for s in ("left", "right") for j in ("
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
 
-# Table columns: result key, header, format of the value.
+# Table columns: result key, header, format of the value (completeness and swaps to the digits their
+# targets, 0.99 and 0.001, need to be told apart from a miss).
 _COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("mpjpe_mm", "MPJPE mm", "{:.1f}"),
     ("mpjpe_mm_multiview", "MPJPE ≥2 views mm", "{:.1f}"),
     ("pck50", "PCK@50 mm", "{:.3f}"),
     ("pck100", "PCK@100 mm", "{:.3f}"),
-    ("completeness", "complete", "{:.3f}"),
+    ("completeness", "complete", "{:.4f}"),
     ("jitter_mm_s2", "jitter mm/s²", "{:.0f}"),
-    ("lr_swap_rate", "L/R swaps", "{:.3f}"),
+    ("lr_swap_rate", "L/R swaps", "{:.5f}"),
     ("bone_length_cv", "bone CV", "{:.3f}"),
     ("id_switches", "ID switches", "{:.0f}"),
     ("latency_ms_p50", "latency p50 ms", "{:.1f}"),
