@@ -504,6 +504,22 @@ def test_wamt_beats_the_paper_where_a_sensor_sees_the_back(motion_dir: Path):
     assert wamt["id_switches"] == 0
 
 
+def test_four_people_crossing_the_hall_keep_their_ids_and_labels():
+    scenario = dataclasses.replace(load_scenario("hall"), duration_s=30.0)
+    traces, _ = evaluate(scenario, ["paper", "wamt"])
+    torsos = traces[-1].truth[:, :, joint_index("torso"), ::2]
+    apart_m = np.linalg.norm(torsos[:, :, None] - torsos[:, None], axis=-1)
+    closest_m = np.where(np.eye(torsos.shape[1], dtype=bool), np.inf, apart_m).min()
+    assert closest_m < 1.0, "the people must pass close to each other for this to test anything"
+    results = {t.strategy: score(t) for t in traces}
+    paper, wamt = results["paper"], results["wamt"]
+    assert wamt["id_switches"] == 0
+    assert paper["lr_swap_rate"] > 0.1 > 0.001 >= wamt["lr_swap_rate"]
+    assert wamt["completeness"] >= 0.99
+    assert wamt["mpjpe_mm_multiview"] < 0.7 * paper["mpjpe_mm_multiview"]
+    assert wamt["jitter_mm_s2"] < 0.5 * paper["jitter_mm_s2"]
+
+
 def test_feet_below_a_near_sensor_s_view_are_completed_from_the_legs(motion_dir: Path):
     # In this rig one sensor sees the CMU walker from close by, its left ankle and foot below the view.
     scenario = load_scenario("holdout-room-to-room", (motion_dir,))
