@@ -310,15 +310,32 @@ def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
 def _followed(velocity_m_s: np.ndarray, followed: np.ndarray, tracks: Tracks) -> np.ndarray:
     """(P, 3) the people's smoothed velocity after the waist's filtered velocity of this merge; followed
     (P,) how many merges it has followed so far."""
-    v = tracks.velocity[:, _WAIST]
-    v = np.where(np.isfinite(tracks.position[:, _WAIST]).all(axis=-1, keepdims=True) & np.isfinite(v), v, 0.0)
-    speed = np.sqrt((v * v).sum(axis=-1, keepdims=True))
-    if not (speed <= _MAX_SPEED_M_S).all():
-        v = np.where(speed <= _MAX_SPEED_M_S, v, v * (_MAX_SPEED_M_S / np.maximum(speed, 1e-9)))
-    # A mean of what the filter has said so far (its first merge knows no velocity) until that weighs a
-    # merge less than the smoothing does: a blend with a zero nobody measured would lag for a second.
-    share = np.maximum(_FOLLOW_SHARE, 1.0 / np.maximum(followed, 1))[:, None]
-    return (1.0 - share) * velocity_m_s + share * v
+    out = np.empty(velocity_m_s.shape)
+    _follow(velocity_m_s, followed, tracks.position, tracks.velocity, out)
+    return out
+
+
+@Kernel
+def _follow(velocity_m_s, followed, position, velocity, out):
+    """:func:`_followed` into out (P, 3), a person at a time: a dozen array calls on a few people would cost
+    more than the arithmetic."""
+    for p in range(out.shape[0]):
+        vx, vy, vz = velocity[p, _WAIST, 0], velocity[p, _WAIST, 1], velocity[p, _WAIST, 2]
+        placed = (math.isfinite(position[p, _WAIST, 0]) and math.isfinite(position[p, _WAIST, 1])
+                  and math.isfinite(position[p, _WAIST, 2]))
+        vx = vx if placed and math.isfinite(vx) else 0.0
+        vy = vy if placed and math.isfinite(vy) else 0.0
+        vz = vz if placed and math.isfinite(vz) else 0.0
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if not speed <= _MAX_SPEED_M_S:
+            scale = _MAX_SPEED_M_S / max(speed, 1e-9)
+            vx, vy, vz = vx * scale, vy * scale, vz * scale
+        # A mean of what the filter has said so far (its first merge knows no velocity) until that weighs a
+        # merge less than the smoothing does: a blend with a zero nobody measured would lag for a second.
+        share = max(_FOLLOW_SHARE, 1.0 / max(followed[p], 1))
+        out[p, 0] = (1.0 - share) * velocity_m_s[p, 0] + share * vx
+        out[p, 1] = (1.0 - share) * velocity_m_s[p, 1] + share * vy
+        out[p, 2] = (1.0 - share) * velocity_m_s[p, 2] + share * vz
 
 
 def _median_lengths(ids: np.ndarray, samples: np.ndarray, of: np.ndarray) -> np.ndarray:

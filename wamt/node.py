@@ -190,13 +190,13 @@ class Node:
         # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
         # Whoever walked out of every view goes, and does not come back by being predicted into a view that
         # shows nobody there: they are not there (they turned, or stopped).
-        covered = self._covered(answer.unseen_centres) & np.isin(answer.unseen, self._pairs[0])
+        covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
         kept = covered | answer.hidden | self._silenced(answer.unseen, silent)
         people = np.union1d(ids[ids >= 0], answer.unseen[kept])
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(sightings, ids, people, np.isin(people, answer.unseen[answer.hidden]), sensors, now)
+        views = self._gather(sightings, ids, people, _members(people, answer.unseen[answer.hidden]), sensors, now)
         self._pairs = (people, views.view_cells, views.local_ids)
         self._remember_cells(views, answer.unseen)
         m = self.strategy(views)
@@ -269,7 +269,7 @@ class Node:
         """Note the cells that saw each person of this merge; forget people no longer tracked."""
         table = self._last_seen_by
         if len(table) > views.person_ids.size + unseen.size:
-            table.keep(np.isin(table.keys, views.person_ids) | np.isin(table.keys, unseen))
+            table.keep(_members(table.keys, views.person_ids) | _members(table.keys, unseen))
         seeing = np.where(views.local_ids >= 0, _cell_bits(self._codes(views.view_cells)), 0)
         cells = np.bitwise_or.reduce(seeing, axis=1) if seeing.shape[1] else np.zeros(seeing.shape[0], np.int64)
         seen = cells != 0
@@ -310,6 +310,12 @@ class Node:
             rows.setflags(write=False)
             self._sensor_sources, self._sensor_table = (transforms, models), rows
         return self._sensor_table
+
+
+def _members(values: np.ndarray, of: np.ndarray) -> np.ndarray:
+    """(n,) whether each of ``values`` is one of ``of``: for a merge's few ids, comparing every pair costs
+    a fifth of what np.isin's sorting does."""
+    return (values[:, None] == of[None, :]).any(axis=1)
 
 
 def _cell_bits(codes: np.ndarray) -> np.ndarray:
