@@ -8,13 +8,14 @@ import sys
 
 import numpy as np
 
-from wamt import compiled, fusion, identity, joint_fusion, mirror, temporal
+from wamt import compiled, fusion, identity, joint_fusion, mirror, node, temporal
 from wamt.benchmark import Scene
 from wamt.merge import strategy
 from wamt.warmup import warm_up
 
-KERNELS = [mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place, fusion._follow,
-           identity._centres, identity._nearest, identity._move, identity._bone_lengths, identity._learn_sizes]
+KERNELS = [node._arrange, mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place,
+           fusion._follow, identity._centres, identity._nearest, identity._move, identity._bone_lengths,
+           identity._learn_sizes]
 
 
 def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():

@@ -45,7 +45,10 @@ def test_a_repeated_question_is_answered_again_after_rows_move():
     assert table.find(asked).tolist() == [2, 1]
     table.keep(table.keys != 5)
     assert table.find(asked).tolist() == [1, 0] and table.rows(asked).tolist() == [1, 0]
-    assert not table.find(asked).flags.writeable
+    # An answer is the caller's own: writing into it does not change the next one.
+    table.find(asked)[:] = 9
+    table.rows(asked)[:] = 9
+    assert table.find(asked).tolist() == [1, 0] and table.rows(asked).tolist() == [1, 0]
 
 
 def test_cell_codes_stay_the_same_whatever_cells_merge_together():

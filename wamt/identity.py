@@ -316,7 +316,8 @@ class IdentityTracker:
             self._pairing.keep(current)
         self._update(rows, centres, lengths, now)
         people = self._people.columns
-        clear = (sightings.position_confidence >= 1.0).mean(axis=1) >= self.params.confirm_clear_share
+        pconf = sightings.position_confidence
+        clear = (pconf >= 1.0).sum(axis=1) >= self.params.confirm_clear_share * pconf.shape[1]
         people["hits"][rows[clear]] = np.maximum(people["hits"][rows[clear]], self.params.confirm_after)
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import merge, quaternion
 from .calibration import Transform, transform_frame
+from .compiled import Kernel
 from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
 from .identity import IdentityTracker, Sensors
@@ -73,7 +74,7 @@ class Node:
     _started: float | None = None
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
-    _sensor_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 10)))
+    _sensors: _SensorRows = field(default_factory=lambda: _SensorRows.of((), ()))
     # The cells that last saw each person (key: global id), as bits 1 << (cell code % 64).
     _last_seen_by: KeyedTable = field(default_factory=lambda: KeyedTable({"cells": np.int64(0)}))
     _codes: CellCodes = field(default_factory=CellCodes)
@@ -181,8 +182,7 @@ class Node:
         """Merge ``frames``; ``silent``: the cells whose latest frame is no longer valid."""
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
-        answer = self.identities.assign(
-            sightings, now, Sensors(sensors[:, 0:3], sensors[:, 3:6], sensors[:, 8], sensors[:, 9]))
+        answer = self.identities.assign(sightings, now, sensors.sensors)
         ids = answer.ids
         # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
@@ -192,7 +192,7 @@ class Node:
         # shows nobody there: they are not there (they turned, or stopped).
         covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
         kept = covered | answer.hidden | self._silenced(answer.unseen, silent)
-        people = np.union1d(ids[ids >= 0], answer.unseen[kept])
+        people = _distinct(np.concatenate((ids[ids >= 0], answer.unseen[kept])))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, now, self._sequence)
@@ -218,7 +218,7 @@ class Node:
         )
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, hidden: np.ndarray,
-                sensors: np.ndarray, now: float) -> Views:
+                sensors: _SensorRows, now: float) -> Views:
         """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen;
         hidden (people,): who is hidden behind someone; sensors: :meth:`_sensor_rows` of the views."""
         n_people, n_views = people.size, sightings.n_views
@@ -227,28 +227,21 @@ class Node:
         # view, so no two users share a place.
         user = np.full((n_people, n_views), -1, dtype=np.intp)
         user[np.searchsorted(people, ids[seen]), sightings.view[seen]] = seen
-        empty = user < 0
-        anyone = sightings.n_users > 0
-
-        def arranged(values: np.ndarray, missing: float) -> np.ndarray:
-            """values (users, ...) in their places (people, views, ...), ``missing`` where nobody is."""
-            if not anyone:
-                return np.full((n_people, n_views, *values.shape[1:]), missing, dtype=values.dtype)
-            out = values[user]
-            if empty.any():
-                out[empty] = missing
-            return out
-
+        shape = (n_people, n_views, sightings.positions.shape[1])
+        positions, rotations = np.empty((*shape, 3)), np.empty((*shape, 4))
+        pconf, rconf, weights = np.empty(shape), np.empty(shape), np.empty(shape)
+        local_ids = np.empty(shape[:2], dtype=np.int64)
+        _arrange(user, sightings.positions, sightings.rotations, sightings.position_confidence,
+                 sightings.rotation_confidence, sightings.weights, sightings.user_ids,
+                 positions, rotations, pconf, rconf, weights, local_ids)
         return Views(
-            arranged(sightings.positions, np.nan), arranged(sightings.rotations, np.nan),
-            arranged(sightings.position_confidence, 0.0), arranged(sightings.rotation_confidence, 0.0),
-            arranged(sightings.weights, 0.0),
-            person_ids=people, view_cells=sightings.cells, local_ids=arranged(sightings.user_ids, -1),
+            positions, rotations, pconf, rconf, weights,
+            person_ids=people, view_cells=sightings.cells, local_ids=local_ids,
             view_times=sightings.timestamps,
-            sensor_positions=sensors[:, 0:3],
-            sensor_axes=sensors[:, 3:6],
-            noise_m=sensors[:, 6],
-            noise_per_m2=sensors[:, 7],
+            sensor_positions=sensors.sensors.positions,
+            sensor_axes=sensors.sensors.axes,
+            noise_m=sensors.noise_m,
+            noise_per_m2=sensors.noise_per_m2,
             time=now,
             hidden=hidden,
         )
@@ -288,28 +281,74 @@ class Node:
                 covered |= model.covers(in_cell, _VIEW_EDGE_SLACK_DEG)
         return covered
 
-    def _sensor_rows(self, cells: tuple[str, ...]) -> np.ndarray:
-        """(views, 10) each cell's sensor in world coordinates: position (3,), view axis (3,), noise_m,
-        noise_per_m2, skeleton range (metres) and horizontal field of view (degrees); NaN for a cell with
-        no sensor model."""
+    def _sensor_rows(self, cells: tuple[str, ...]) -> _SensorRows:
+        """Each cell's sensor in world coordinates."""
         transforms = tuple(map(self.world_from_cell.__getitem__, cells))
         models = tuple(map(self.sensors.get, cells))
         # The same cells mostly merge round after round, but the calibration can be replaced while the
         # node runs (state from the parent): the rows hold for the very transforms and models they came from.
-        if not cells:
-            return np.zeros((0, 10))
         if (transforms, models) != self._sensor_sources:
-            has_model = np.array([m is not None for m in models])
-            rows = np.concatenate((
-                np.stack([t.translation for t in transforms]),
-                quaternion.rotate(np.stack([t.rotation for t in transforms]), _VIEW_AXIS),
-                np.array([(m.noise_m, m.noise_per_m2, m.range_max_m, m.fov_h_deg) if m is not None
-                          else (np.nan,) * 4 for m in models]),
-            ), axis=1)
-            rows[~has_model] = np.nan
-            rows.setflags(write=False)
-            self._sensor_sources, self._sensor_table = (transforms, models), rows
-        return self._sensor_table
+            self._sensor_sources, self._sensors = (transforms, models), _SensorRows.of(transforms, models)
+        return self._sensors
+
+
+@dataclass(frozen=True)
+class _SensorRows:
+    """One sensor per view, world coordinates (see :class:`Sensors`), and its noise model: noise_m,
+    noise_per_m2 (views,); NaN for a cell with no sensor model. One contiguous array each, as the merge's
+    kernels take them: nothing writes them."""
+
+    sensors: Sensors
+    noise_m: np.ndarray
+    noise_per_m2: np.ndarray
+
+    @classmethod
+    def of(cls, transforms: tuple[Transform, ...], models: tuple[SensorModel | None, ...]) -> _SensorRows:
+        if not transforms:
+            none = np.zeros(0)
+            return cls(Sensors(np.zeros((0, 3)), np.zeros((0, 3)), none, none), none, none)
+        has_model = np.array([m is not None for m in models])
+        numbers = np.array([(m.noise_m, m.noise_per_m2, m.range_max_m, m.fov_h_deg) if m is not None
+                            else (np.nan,) * 4 for m in models])
+        positions = np.stack([t.translation for t in transforms])
+        axes = quaternion.rotate(np.stack([t.rotation for t in transforms]), _VIEW_AXIS)
+        positions[~has_model] = axes[~has_model] = np.nan
+        noise_m, noise_per_m2, range_m, fov_h_deg = map(np.ascontiguousarray, numbers.T)
+        return cls(Sensors(positions, axes, range_m, fov_h_deg), noise_m, noise_per_m2)
+
+
+@Kernel
+def _arrange(user, positions, rotations, pconf, rconf, weights, user_ids,
+             out_pos, out_rot, out_pconf, out_rconf, out_weights, out_ids):
+    """The users' values (users, ...) into their places (people, views, ...) given by user (people, views),
+    -1 for none: there NaN positions and rotations, confidence and weight 0 and local id -1."""
+    n_people, n_views, n_joints = out_pconf.shape
+    for p in range(n_people):
+        for v in range(n_views):
+            u = user[p, v]
+            out_ids[p, v] = -1 if u < 0 else user_ids[u]
+            for j in range(n_joints):
+                if u < 0:
+                    for axis in range(3):
+                        out_pos[p, v, j, axis] = np.nan
+                    for axis in range(4):
+                        out_rot[p, v, j, axis] = np.nan
+                    out_pconf[p, v, j] = out_rconf[p, v, j] = out_weights[p, v, j] = 0.0
+                else:
+                    for axis in range(3):
+                        out_pos[p, v, j, axis] = positions[u, j, axis]
+                    for axis in range(4):
+                        out_rot[p, v, j, axis] = rotations[u, j, axis]
+                    out_pconf[p, v, j], out_rconf[p, v, j] = pconf[u, j], rconf[u, j]
+                    out_weights[p, v, j] = weights[u, j]
+
+
+def _distinct(values: np.ndarray) -> np.ndarray:
+    """The distinct ``values`` (n,) in order: np.unique without the generality it pays for."""
+    ordered = np.sort(values)
+    first = np.ones(ordered.size, dtype=bool)
+    first[1:] = ordered[1:] != ordered[:-1]
+    return ordered[first]
 
 
 def _members(values: np.ndarray, of: np.ndarray) -> np.ndarray:

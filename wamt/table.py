@@ -46,42 +46,40 @@ class KeyedTable:
         }
         # The keys find() and rows() were last asked for and their answers, while no row has moved: a merge
         # mostly asks for the same keys as the one before.
-        self._found: tuple[np.ndarray, np.ndarray] | None = None
-        self._asked: tuple[np.ndarray, np.ndarray] | None = None
+        # The keys are kept as their bytes: comparing those costs a fifth of comparing arrays.
+        self._found: tuple[tuple[int, ...], bytes, np.ndarray] | None = None
+        self._asked: tuple[tuple[int, ...], bytes, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return int(self.keys.size)
 
     def find(self, keys: np.ndarray) -> np.ndarray:
-        """The row of each key (read-only), -1 where the table has none."""
+        """The row of each key, -1 where the table has none."""
         keys = np.asarray(keys, dtype=np.int64)
         cached = _remembered(self._found, keys)
         if cached is not None:
-            return cached
+            return cached.copy()
         if self.keys.size == 0:
             rows = np.full(keys.shape, -1, dtype=np.intp)
         else:
             # Clipped, a key past the last one lands on the last row, which is not it.
             rows = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
             rows = np.where(self.keys[rows] == keys, rows, -1)
-        rows.setflags(write=False)
-        self._found = (keys.copy(), rows)
+        self._found = (keys.shape, keys.tobytes(), rows.copy())
         return rows
 
     def rows(self, keys: np.ndarray) -> np.ndarray:
-        """The row of each key (read-only), adding rows with the default values for keys not yet in the
-        table."""
+        """The row of each key, adding rows with the default values for keys not yet in the table."""
         keys = np.asarray(keys, dtype=np.int64)
         cached = _remembered(self._asked, keys)
         if cached is not None:
-            return cached
+            return cached.copy()
         rows = self.find(keys)
         missing = rows < 0
         if missing.any():
             self._insert(np.unique(keys[missing]))
             rows = self.find(keys)
-        rows.setflags(write=False)
-        self._asked = (keys.copy(), rows)
+        self._asked = (keys.shape, keys.tobytes(), rows.copy())
         return rows
 
     def keep(self, mask: np.ndarray) -> None:
@@ -103,8 +101,8 @@ class KeyedTable:
             self.columns[name] = np.concatenate((column, fresh))[order]
 
 
-def _remembered(asked: tuple[np.ndarray, np.ndarray] | None, keys: np.ndarray) -> np.ndarray | None:
+def _remembered(asked: tuple[tuple[int, ...], bytes, np.ndarray] | None, keys: np.ndarray) -> np.ndarray | None:
     """The rows answered last time, if ``keys`` are the keys asked for then."""
-    if asked is not None and asked[0].shape == keys.shape and (asked[0] == keys).all():
-        return asked[1]
+    if asked is not None and asked[0] == keys.shape and asked[1] == keys.tobytes():
+        return asked[2]
     return None
