@@ -15,7 +15,7 @@ from wamt.warmup import warm_up
 
 KERNELS = [node._arrange, mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place,
            fusion._follow, identity._centres, identity._nearest, identity._move, identity._bone_lengths,
-           identity._learn_sizes]
+           identity._learn_sizes, identity._confirm_clear]
 
 
 def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():

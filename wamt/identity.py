@@ -255,6 +255,20 @@ def _learn_sizes(rows, lengths, most, known, samples):
                 samples[k, b] += 1.0
 
 
+@Kernel
+def _confirm_clear(rows, confidence, share, confirm_after, hits):
+    """Confirm at once (hits (people,) at least confirm_after) each person a user (table rows (users,)) shows
+    clearly: at least ``share`` of its joints tracked, not inferred (confidence (users, joints) 1); in
+    place."""
+    n_joints = confidence.shape[1]
+    for u in range(rows.size):
+        clear = 0
+        for j in range(n_joints):
+            clear += confidence[u, j] >= 1.0
+        if clear >= share * n_joints:
+            hits[rows[u]] = max(hits[rows[u]], confirm_after)
+
+
 @dataclass(frozen=True, eq=False)
 class Assignment:
     """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
@@ -316,9 +330,8 @@ class IdentityTracker:
             self._pairing.keep(current)
         self._update(rows, centres, lengths, now)
         people = self._people.columns
-        pconf = sightings.position_confidence
-        clear = (pconf >= 1.0).sum(axis=1) >= self.params.confirm_clear_share * pconf.shape[1]
-        people["hits"][rows[clear]] = np.maximum(people["hits"][rows[clear]], self.params.confirm_after)
+        _confirm_clear(rows, sightings.position_confidence, self.params.confirm_clear_share,
+                       self.params.confirm_after, people["hits"])
         confirmed = people["hits"] >= self.params.confirm_after
         since = now - people["last_seen"]
         p = self.params

@@ -162,7 +162,7 @@ class Sightings:
         ])
         return cls(
             cells=tuple(f.cell for f in frames),
-            view=np.repeat(np.arange(len(frames), dtype=np.int64), [len(i) for i in ids[:len(frames)]]),
+            view=np.arange(len(frames), dtype=np.int64).repeat([len(i) for i in ids[:len(frames)]]),
             user_ids=np.concatenate(ids),
             positions=np.concatenate(positions),
             rotations=np.concatenate(rotations),
