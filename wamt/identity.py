@@ -174,12 +174,24 @@ def _mean_of(positions, confidence, u, joints, out):
 
 
 @Kernel
-def _nearest(centres, predicted, kept, gate, bonus, extra, view, cost, rows, contested):
+def _nearest(centres, centre, velocity, unseen_s, lost_after_s, gate_m, reidentify_m, search_speed_m_s, kept,
+             bonus, extra, view, cost, rows, contested):
     """Into cost (users, people): each user's distance from each person's predicted centre (less the
     bonus for the person the user was paired with, kept[u]) plus extra (users, people) metres, _FAR where
-    the distance is beyond the person's gate; into rows
-    (users,): the nearest person within the gate, -1 for none; into contested (views,): the views where
-    two users are nearest to the same person."""
+    the distance is beyond the person's gate; into rows (users,): the nearest person within the gate, -1
+    for none; into contested (views,): the views where two users are nearest to the same person.
+
+    A person (centre, velocity (people, 3), unseen for unseen_s (people,)) is predicted along their
+    velocity for at most lost_after_s, since someone out of sight may well have stopped or turned round;
+    the gate is gate_m, or once they are lost, reidentify_m growing at search_speed_m_s."""
+    predicted = np.empty(centre.shape)
+    gate = np.empty(unseen_s.size)
+    for k in range(unseen_s.size):
+        horizon = min(max(unseen_s[k], 0.0), lost_after_s)
+        for axis in range(3):
+            predicted[k, axis] = centre[k, axis] + velocity[k, axis] * horizon
+        lost_s = unseen_s[k] - lost_after_s
+        gate[k] = reidentify_m + search_speed_m_s * lost_s if lost_s > 0 else gate_m
     n_users, n_people = cost.shape
     claimed = np.zeros((contested.size, n_people), dtype=np.bool_)
     for u in range(n_users):
@@ -333,20 +345,29 @@ class IdentityTracker:
         _confirm_clear(rows, sightings.position_confidence, self.params.confirm_clear_share,
                        self.params.confirm_after, people["hits"])
         confirmed = people["hits"] >= self.params.confirm_after
+        unseen, predicted, hidden = self._out_of_sight(confirmed, sightings, centres, sensors, now)
+        return Assignment(np.where(confirmed[rows], ids, -1), unseen, predicted, hidden)
+
+    def _out_of_sight(
+        self, confirmed: np.ndarray, sightings: Sightings, centres: np.ndarray, sensors: Sensors | None, now: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The confirmed people (``confirmed`` (people,)) no cell saw in this merge who are kept: their ids
+        (k,), where their bodies are predicted (k, 3) and whether each is hidden behind a user's body (k,)."""
+        people, p = self._people.columns, self.params
         since = now - people["last_seen"]
-        p = self.params
         unseen = np.flatnonzero(confirmed & (since > 0.0) & (since <= max(p.lost_after_s, p.hidden_keep_s)))
+        if unseen.size == 0:  # mostly: everyone is in view
+            return unseen, np.zeros((0, 3)), np.zeros(0, dtype=bool)
         last = people["centre"][unseen]
         predicted = last + people["velocity"][unseen] * since[unseen, None]
         hidden = np.zeros(unseen.size, dtype=bool)
-        if unseen.size and sensors is not None:
+        if sensors is not None:
             # Where last seen or where predicted: a velocity from a body half in view is not much to go by.
             users = sensors[sightings.view]
             hidden = (behind_bodies(last, users, centres) | behind_bodies(predicted, users, centres)).any(axis=1)
         kept = (since[unseen] <= p.lost_after_s) | (hidden & (since[unseen] <= p.hidden_keep_s))
         people["hidden_s"][unseen[kept & hidden]] = now
-        return Assignment(np.where(confirmed[rows], ids, -1), self._people.keys[unseen[kept]], predicted[kept],
-                          hidden[kept])
+        return self._people.keys[unseen[kept]], predicted[kept], hidden[kept]
 
     def _match(
         self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, lengths: np.ndarray, now: float
@@ -359,18 +380,13 @@ class IdentityTracker:
         n_users, n_people = centres.shape[0], len(self._people)
         if n_users == 0 or n_people == 0:
             return np.full(n_users, -1, dtype=np.int64)
-        unseen = now - people["last_seen"]
-        # Extrapolate only briefly: someone out of sight may well have stopped or turned round.
-        horizon = np.minimum(np.maximum(unseen, 0.0), self.params.lost_after_s)
-        predicted = people["centre"] + people["velocity"] * horizon[:, None]
+        p = self.params
         # The person paired before may have been forgotten since.
         kept = self._people.find(before)
-        lost_s = unseen - self.params.lost_after_s
-        gate = np.where(lost_s > 0, self.params.reidentify_m + self.params.search_speed_m_s * lost_s,
-                        self.params.gate_m)
         # Where someone lost may be is vague: their size tells them apart from others lost as well.
         extra = np.zeros((n_users, n_people))
-        lost = np.flatnonzero(lost_s > 0)
+        unseen_s = now - people["last_seen"]
+        lost = np.flatnonzero(unseen_s - p.lost_after_s > 0)
         if lost.size:
             extra[:, lost] = _SIZE_COST_M * _size_mismatch(lengths, people["bones_m"][lost])
         cost = np.empty((n_users, n_people))
@@ -378,7 +394,9 @@ class IdentityTracker:
         # Distinct nearest people within a view reach the lower bound (the sum of row minima), so they are
         # the optimal assignment; only a view where two users want the same person needs solving.
         contested = np.zeros(sightings.n_views, dtype=np.bool_)
-        _nearest(centres, predicted, kept, gate, self.params.keep_bonus_m, extra, view, cost, rows, contested)
+        _nearest(centres, people["centre"], people["velocity"], unseen_s, p.lost_after_s,
+                 p.gate_m, p.reidentify_m, p.search_speed_m_s, kept, p.keep_bonus_m, extra, view, cost, rows,
+                 contested)
         for v in np.flatnonzero(contested):
             mine = np.flatnonzero(view == v)
             users_of_v, chosen = linear_sum_assignment(cost[mine])

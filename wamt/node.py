@@ -19,7 +19,7 @@ from .calibration import Transform, transform_frame
 from .compiled import Kernel
 from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
-from .identity import IdentityTracker, Sensors
+from .identity import Assignment, IdentityTracker, Sensors
 from .merge import ProfilingStrategy, Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
@@ -184,15 +184,7 @@ class Node:
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
         ids = answer.ids
-        # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
-        # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
-        # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
-        # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
-        # Whoever walked out of every view goes, and does not come back by being predicted into a view that
-        # shows nobody there: they are not there (they turned, or stopped).
-        covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
-        kept = covered | answer.hidden | self._silenced(answer.unseen, silent)
-        people = _distinct(np.concatenate((ids[ids >= 0], answer.unseen[kept])))
+        people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent))))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, now, self._sequence)
@@ -216,6 +208,20 @@ class Node:
             rotation_confidence=m.rotation_confidence[placed],
             weights=m.weights[placed],
         )
+
+    def _still_here(self, answer: Assignment, silent: tuple[str, ...]) -> np.ndarray:
+        """The people no cell saw in this merge whom it keeps (ids); ``silent``: the cells whose latest frame
+        is no longer valid."""
+        # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
+        # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
+        # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
+        # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
+        # Whoever walked out of every view goes, and does not come back by being predicted into a view that
+        # shows nobody there: they are not there (they turned, or stopped).
+        if answer.unseen.size == 0:  # mostly: everyone is in view
+            return answer.unseen
+        covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
+        return answer.unseen[covered | answer.hidden | self._silenced(answer.unseen, silent)]
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, hidden: np.ndarray,
                 sensors: _SensorRows, now: float) -> Views:
