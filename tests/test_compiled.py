@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -10,7 +11,9 @@ import numpy as np
 
 from wamt import compiled, fusion, identity, joint_fusion, mirror, node, temporal
 from wamt.benchmark import Scene
+from wamt.evaluation import evaluate
 from wamt.merge import strategy
+from wamt.scenario import load_scenario
 from wamt.warmup import warm_up
 
 KERNELS = [node._arrange, mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place,
@@ -48,9 +51,10 @@ def test_read_only_and_sliced_arrays_reuse_the_one_compilation():
     sums = [np.zeros(1) for _ in range(3)]
     total(data, sums[0])
     total(frozen, sums[1])
-    total(np.arange(20.0)[::2] / 2.0, sums[2])
+    total((np.arange(20.0) / 2.0)[::2], sums[2])
     assert [s[0] for s in sums] == [45.0, 45.0, 45.0]
     assert len(total.compiled.signatures) == 1
+    assert total.slow_calls == 2
 
 
 def test_a_sliced_output_gets_what_the_kernel_wrote():
@@ -76,3 +80,18 @@ def test_a_merge_of_one_view_compiles_nothing_new():
         for frame in scene.frames(round_):
             node.submit(frame, scene.time(round_))
     assert [len(k.compiled.signatures) for k in KERNELS] == before
+
+
+def test_merges_pass_every_kernel_its_arrays_in_the_one_form():
+    """A call with an array in another form costs numba's refusal (half a millisecond) before the copy:
+    people walking from room to room (handed over, out of sight, back) must cause none."""
+    warm_up()
+    before = [k.slow_calls for k in KERNELS]
+    scenario = dataclasses.replace(load_scenario("room-to-room"), duration_s=20.0)
+    evaluate(scenario, ["wamt"])
+    scene = Scene(16, 8)
+    node = scene.node(strategy("wamt"))
+    for round_ in range(40):
+        for frame in scene.frames(round_):
+            node.submit(frame, scene.time(round_))
+    assert [k.slow_calls for k in KERNELS] == before
