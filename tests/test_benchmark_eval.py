@@ -65,16 +65,16 @@ def test_eval_benchmark_times_the_headline_its_parts_and_every_size(small_hall):
     document = json.loads(json.dumps(eval_cases_document(cases)))
     assert all(set(c) == KEYS for c in document["cases"])
     names = [c["name"] for c in document["cases"]]
-    assert names == ["evaluate", "first-run", "replay", "score", "scaling", "scaling", "scaling"]
+    assert names == ["evaluate", "first-run", "replay", "baseline", "score", "scaling", "scaling", "scaling"]
     assert {(c["cells"], c["people"]) for c in document["cases"] if c["name"] == "scaling"} == {
         (1, 2), (2, 2), (2, 1)}
     for case in document["cases"]:
         assert case["simulated_s"] == TINY_S
         assert case["realtime_factor"] == pytest.approx(case["simulated_s"] / case["wall_s"])
-        if case["name"] != "replay":  # a difference of two timings, which noise may turn negative
-            assert case["wall_s"] > 0
-    parts = {c["name"]: c["wall_s"] for c in document["cases"][:3]}
-    assert parts["replay"] == pytest.approx(parts["evaluate"] - parts["first-run"])
+        assert case["wall_s"] > 0
+    # The parts are spans of the one evaluation: they add up to it, whatever the machine's noise.
+    parts = {c["name"]: c["wall_s"] for c in document["cases"][:4]}
+    assert parts["first-run"] + parts["replay"] + parts["baseline"] == pytest.approx(parts["evaluate"])
     assert labels[0] == (0, 4) and labels[-1] == (4, 4)
     table = format_eval_cases(cases)
     for heading in ("Evaluation, 2 cells x 2 people", "Against cells, 2 people", "Against people, 2 cells",

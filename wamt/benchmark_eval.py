@@ -2,11 +2,11 @@
 how the wall time grows with sensors and people.
 
 The headline case is what ``wamt eval hall`` spends in :func:`~wamt.evaluation.evaluate` with the default
-strategies ("paper" and "wamt"; the "best-single" baseline comes with them). Its parts come from timing
-``evaluate`` with the first strategy alone (simulation, the first run, the baseline and the traces), the
-difference to the headline (the replay of the second strategy and its trace) and the scoring of every
-trace. The scaling cases keep the first cells or the first people of the hall for a shorter simulated
-duration; each is timed once, since one run already lasts seconds.
+strategies ("paper" and "wamt"; the "best-single" baseline comes with them). Its parts are timed within
+that same call, from when ``evaluate`` reports each strategy done: the simulation with the first run, the
+replay of the second strategy, and the baseline; the scoring of every trace comes after. The scaling
+cases keep the first cells or the first people of the hall for a shorter simulated duration; each is
+timed once, since one run already lasts seconds.
 """
 
 from __future__ import annotations
@@ -121,17 +121,27 @@ def time_evaluation(scenario: Scenario, strategies: Sequence[str]) -> tuple[floa
 
 
 def measure_headline(scenario: Scenario, strategies: Sequence[str] = STRATEGIES) -> list[EvalCase]:
-    """Cases "evaluate" (all strategies), "first-run" (the first strategy alone), "replay" (the rest:
-    the difference of the two) and "score" (every trace of the full evaluation)."""
+    """Cases "evaluate" (all strategies) and its parts, timed in the same call: "first-run" (the simulation
+    and the first strategy), "replay" (the others), "baseline" (best-single); then "score" (every trace)."""
     cells, people, simulated_s = len(scenario.rig.cells), len(scenario.rig.people), scenario.duration_s
-    whole_s, traces = time_evaluation(scenario, strategies)
-    first_s, _ = time_evaluation(scenario, strategies[:1])
+    # evaluate says when each strategy's trace is done (share 1.0 last); the baseline comes after them all.
+    done: dict[str, float] = {}
+
+    def mark(name: str, share: float) -> None:
+        if share >= 1.0:
+            done[name] = time.perf_counter()
+
     started = time.perf_counter()
+    traces, _ = evaluate(scenario, list(strategies), progress=mark)
+    ended = time.perf_counter()
+    first, last = done[strategies[0]], done[strategies[-1]]
+    started_score = time.perf_counter()
     for trace in traces:
         score(trace)
-    score_s = time.perf_counter() - started
+    score_s = time.perf_counter() - started_score
     return [EvalCase(name, cells, people, simulated_s, wall_s) for name, wall_s in (
-        ("evaluate", whole_s), ("first-run", first_s), ("replay", whole_s - first_s), ("score", score_s),
+        ("evaluate", ended - started), ("first-run", first - started), ("replay", last - first),
+        ("baseline", ended - last), ("score", score_s),
     )]
 
 
@@ -174,8 +184,9 @@ def eval_cases_document(cases: Sequence[EvalCase]) -> dict[str, Any]:
 
 _PARTS = {
     "evaluate": f"evaluate {', '.join(STRATEGIES)} (+ best-single)",
-    "first-run": f"  simulation + {STRATEGIES[0]} run + best-single",
+    "first-run": f"  simulation + {STRATEGIES[0]} run",
     "replay": f"  replay of {', '.join(STRATEGIES[1:])}",
+    "baseline": "  best-single baseline",
     "score": "score every trace (not in evaluate)",
 }
 

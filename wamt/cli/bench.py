@@ -53,9 +53,10 @@ def add_parser(verbs: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help=f"time 'wamt eval {ev.SCENARIO}' against real time, its parts, its cost against cells and people",
         description=f"Time the evaluation of the built-in {ev.SCENARIO!r} scenario for {ev.HEADLINE_S:g} "
         f"simulated seconds with the strategies {', '.join(ev.STRATEGIES)} (target: at most "
-        f"{ev.TARGET_WALL_S:g} s), split into the first run, the replay of the other strategies and the "
-        f"scoring, and the seconds per simulated second of its first {', '.join(map(str, ev.CELL_COUNTS))} "
-        f"cells (all people) and first {', '.join(map(str, ev.PEOPLE_COUNTS))} people (all cells).",
+        f"{ev.TARGET_WALL_S:g} s), split into the first run, the replay of the other strategies, the "
+        f"best-single baseline and the scoring, and the seconds per simulated second of its first "
+        f"{', '.join(map(str, ev.CELL_COUNTS))} cells (all people) and first "
+        f"{', '.join(map(str, ev.PEOPLE_COUNTS))} people (all cells).",
     )
     evaluation.add_argument("--json", type=Path, metavar="OUT", help="write the cases as JSON to OUT")
     evaluation.add_argument("--seconds", type=float, default=ev.SCALING_S, metavar="S",
