@@ -2,9 +2,10 @@
 
 numba compiles a kernel once per combination of argument types, and an array's layout and read-only
 flag are part of its type: callers that pass a read-only or a sliced array now and then would each cost
-a compilation of seconds in the middle of a run. An entry point brings its array arguments to one form
-first (C-contiguous, aligned and writable, copied only where they are not), so that each kernel is
-compiled once and cached. A writable array that had to be copied gets what the kernel wrote into the copy back.
+a compilation of seconds in the middle of a run. An entry point compiles its kernel once, for array
+arguments in one form (C-contiguous, aligned and writable), and caches it; after that numba compiles nothing
+more, and arguments in another form, which it then refuses, are copied into the one form. A writable
+array that had to be copied gets what the kernel wrote into the copy back.
 """
 
 from __future__ import annotations
