@@ -189,6 +189,25 @@ def test_bent_elbows_tell_a_view_from_behind_too_close_to_see_the_legs():
     assert left_hand_error_m[0.05] < 0.01
 
 
+def test_a_slight_bend_read_off_inferred_joints_is_no_evidence_of_mirroring():
+    # As above, a view from behind that sees no leg, the elbows bent backwards by a little: tracked, the
+    # bend says the labels are swapped; inferred (a guessed arm, three times noisier), it says nothing.
+    truth = standing(heading_deg=180.0)
+    sensors = [[0.0, 1.0, 2.6]]
+    arms = [joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("elbow", "wrist")]
+    left_hand_error_m = {}
+    for arm_confidence in (1.0, 0.5):
+        conf = np.ones(N_JOINTS)
+        conf[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+        conf[arms] = arm_confidence
+        pose = truth.copy()
+        pose[[joint_index("left_elbow"), joint_index("right_elbow")], 2] += 0.015
+        fused = WamtFusion(plain(unmirror=True))(views([pose[MIRROR]], sensors, conf=conf))
+        left_hand_error_m[arm_confidence] = np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND])
+    assert left_hand_error_m[1.0] < 0.01
+    assert left_hand_error_m[0.5] > 0.3
+
+
 def test_a_view_joining_views_settled_on_their_labels_trusts_their_pose_over_its_own_toes():
     truth = standing(heading_deg=180.0)
     sensors = [[0.0, 1.0, 0.0], [-3.0, 1.0, 2.0], [0.0, 1.0, 4.0]]

@@ -3,7 +3,8 @@
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
 its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
 with the way the person walks, and with the previous fused pose (which counts for much in a view that
-joins others settled on their labels, or takes over from a view gone). A tracker that changes its mind
+joins others settled on their labels, or takes over from a view gone); a cue read off inferred joints
+counts for a third. A tracker that changes its mind
 swaps the labels of the whole body from one frame to the next: where the limbs are clear enough to tell,
 that jump (or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user).
 
@@ -36,6 +37,9 @@ _FEET = np.array([joint_index(n) for n in ("left_foot", "right_foot")])
 _KNEES = np.array([joint_index(n) for n in ("left_knee", "right_knee")])
 _ELBOWS = np.array([joint_index(n) for n in ("left_elbow", "right_elbow")])
 _WRISTS = np.array([joint_index(n) for n in ("left_wrist", "right_wrist")])
+_TOE_JOINTS = np.concatenate([_FEET, _ANKLES])
+_KNEE_JOINTS = np.concatenate([_HIPS, _KNEES, _ANKLES])
+_ELBOW_JOINTS = np.concatenate([_SHOULDERS, _ELBOWS, _WRISTS])
 # Weights of the cues: toes, walking direction, previous fused pose, knees, elbows.
 _CUE_WEIGHTS = np.array([2.0, 1.0, 0.25, 1.0, 1.0])
 # The previous fused pose's weight for a view that joins views settled on their labels (or takes over from
@@ -151,7 +155,7 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= bridge_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
-        evidence = _evidence(pos, predicted, velocity, p, v, joining)
+        evidence = _evidence(pos, predicted, confidence, velocity, p, v, joining)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
         # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
@@ -175,7 +179,7 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
 
 
 @numba.njit(cache=True)
-def _evidence(pos, predicted, velocity, p, v, joining):
+def _evidence(pos, predicted, confidence, velocity, p, v, joining):
     """In [-1, 1]: > 0 where view v's left and right of person p look right, < 0 where swapped."""
     # Along the floor (x, z): where the toes point (foot less ankle) and the line across the body (left
     # less right hip and shoulder), each the mean of both sides.
@@ -216,6 +220,11 @@ def _evidence(pos, predicted, velocity, p, v, joining):
             _bend_forward(pos, p, v, _SHOULDERS[1], _ELBOWS[1], _WRISTS[1], facing_x, facing_z))
         if abs(backward) > facing_m * _STRAIGHT_ELBOW_M:
             elbows = backward / (facing_m * _ELBOW_BEND_M)
+    # An inferred joint is INFERRED_NOISE_FACTOR times noisier than a seen one: a cue read off one must be
+    # that much clearer to count as much (a half-visible newcomer's guessed arm is no evidence).
+    toes *= _seen_factor(confidence, p, v, _TOE_JOINTS)
+    knees *= _seen_factor(confidence, p, v, _KNEE_JOINTS)
+    elbows *= _seen_factor(confidence, p, v, _ELBOW_JOINTS)
     cues = (toes, walk, previous, knees, elbows)
     cue_weights = (_CUE_WEIGHTS[0], _CUE_WEIGHTS[1], _JOINING_WEIGHT if joining else _CUE_WEIGHTS[2],
                    _CUE_WEIGHTS[3], _CUE_WEIGHTS[4])
@@ -226,6 +235,15 @@ def _evidence(pos, predicted, velocity, p, v, joining):
             weights += cue_weights[i]
     # Where no cue is known, nothing weighs and the evidence is 0.
     return total / max(weights, 1e-9)
+
+
+@numba.njit(cache=True)
+def _seen_factor(confidence, p, v, joints):
+    """1 where view v tracks all of ``joints`` of person p, else 1 / INFERRED_NOISE_FACTOR."""
+    for j in joints:
+        if confidence[p, v, j] < 1.0:
+            return 1.0 / INFERRED_NOISE_FACTOR
+    return 1.0
 
 
 @numba.njit(cache=True)
