@@ -54,7 +54,6 @@ def views(poses, sensors, conf=None, times=None, t=0.0, local_ids=None) -> Views
         view_times=np.full(n_views, t) if times is None else np.asarray(times, float),
         sensor_positions=sensors, sensor_axes=axes,
         noise_m=np.full(n_views, 0.008), noise_per_m2=np.full(n_views, 0.0025), time=t,
-        hidden=np.zeros(1, dtype=bool),
     )
 
 
@@ -363,11 +362,9 @@ def test_the_filters_treat_each_person_on_their_own(name):
         measured[1, :5] = np.nan if k % 7 == 0 else measured[1, :5]
         variance = np.full(shape, 0.02**2)
         dt = np.array([1 / 30, 1 / 15 if k % 3 else 0.0])
-        bridge_s = np.array([0.5, 0.2])
-        together, bridged = filt.update(together, measured, variance, dt, bridge_s)
+        together, bridged = filt.update(together, measured, variance, dt, 0.2)
         for p in range(2):
-            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1],
-                                                  bridge_s[p:p + 1])
+            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1], 0.2)
             np.testing.assert_allclose(together.position[p], alone[p].position[0], equal_nan=True)
             assert (bridged[p] == alone_bridged[0]).all()
     assert np.isfinite(together.position).all()
@@ -385,24 +382,6 @@ def test_the_filter_bridges_short_gaps_only():
     for k in range(91, 100):
         gone = fusion(views([truth], [[0, 1, 0]], conf=conf, t=k / 30))
     assert gone.position_confidence[0, HAND] == 0.0 or not np.isfinite(gone.positions[0, HAND]).all()
-
-
-def test_someone_hidden_behind_another_body_is_predicted_for_as_long_as_the_node_keeps_them():
-    truth = standing()
-    fusion = WamtFusion(plain(filter="kalman", bridge_s=0.2))
-    for k in range(30):
-        fusion(views([truth + [0.03 * k, 0.0, 0.0]], [[0, 1, 0]], t=k / 30))
-    unseen = np.zeros((1, N_JOINTS))
-    for k in range(30, 60):
-        hidden = dataclasses.replace(views([truth], [[0, 1, 0]], conf=unseen, t=k / 30), hidden=np.ones(1, bool))
-        out = fusion(hidden)
-        # Said to be a prediction, long after bridge_s.
-        assert (out.position_confidence[0] == 0.25).all() and np.isfinite(out.positions).all()
-    # Walking on while hidden, as one body, no faster than before.
-    walked_m = out.positions[0, :, 0] - (truth[:, 0] + 0.03 * 29)
-    assert 0.2 < walked_m.min() and walked_m.max() < 0.9 + 0.05 and np.ptp(walked_m) < 0.01
-    merely_unseen = fusion(views([truth], [[0, 1, 0]], conf=unseen, t=60 / 30))
-    assert not (merely_unseen.position_confidence[0] > 0).any()
 
 
 def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():

@@ -226,3 +226,18 @@ def test_two_people_lost_together_are_told_apart_by_their_size_when_they_come_ba
     out = run(tracker, steps)
     assert out[59][0].tolist() == [1, 2]
     assert out[-1][0].tolist() == [1, 2]
+
+
+@pytest.mark.parametrize(("new_z", "is_them"), [(2.55, False), (2.95, True)])
+def test_a_new_user_in_front_of_someone_their_cell_just_lost_is_the_body_that_hides_them(new_z, is_them):
+    tracker = IdentityTracker()
+    # A stands 3 m out; the tracker loses them for a merge, then finds a new user on their line of sight:
+    # 0.45 m in front of them (someone who stepped in, hiding them), or where they stand (A found again).
+    steps = [{1: (0.0, 3.0)}] * 10 + [{}] + [{2: (0.05, new_z)}] * 5
+    out = [hiding(tracker, k * DT, users) for k, users in enumerate(steps)]
+    a = out[9][0][0]
+    assert all((ids == [a]) == is_them for ids, _ in out[11:])
+    if not is_them:
+        # A stays predicted, hidden behind the newcomer, who is someone else.
+        assert out[-1][1].unseen.tolist() == [a] and out[-1][1].hidden.tolist() == [True]
+        assert out[-1][0] == [a + 1]

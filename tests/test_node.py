@@ -263,7 +263,7 @@ def users_frame(t: float, users: dict[int, tuple[float, float, float]], seq: int
 
 
 @pytest.mark.parametrize("front_x", [0.0, -1.5])
-def test_someone_hidden_behind_another_stays_in_the_output_and_keeps_their_id(front_x):
+def test_someone_hidden_behind_another_is_predicted_for_half_a_second_and_keeps_their_id(front_x):
     """B stands 1 m behind A (front_x 0) or clear of them (front_x -1.5) when the sensor loses B for 1 s."""
     n = Node("root", {"a": Transform.identity()}, RATE, WamtFusion(FusionSettings()),
              sensors={"a": sensor_model("kinect-v2")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
@@ -272,14 +272,12 @@ def test_someone_hidden_behind_another_stays_in_the_output_and_keeps_their_id(fr
     outputs = [n.submit(users_frame(k * PERIOD, users, k + 1), k * PERIOD) for k, users in enumerate(script)]
     b_id = outputs[14].user_ids[np.argmax(outputs[14].positions[:, 0, 2])]
     held = [b_id in out.user_ids for out in outputs[15:45]]
-    if front_x == 0.0:
-        assert all(held)
-        predicted = outputs[44].position_confidence[list(outputs[44].user_ids).index(b_id)]
-        assert (predicted == 0.25).all()
-        assert b_id in outputs[-1].user_ids and outputs[-1].n_users == 2
-    else:
-        # Nobody stands in the way: B walked out of sight, and is let go after the usual half second.
-        assert any(held) and not all(held[20:])
+    # Predicted in the output for half a second, as anyone unseen (a pose predicted longer is mostly wrong).
+    assert all(held[:14]) and not any(held[16:])
+    predicted = outputs[25].position_confidence[list(outputs[25].user_ids).index(b_id)]
+    assert (predicted == 0.25).all()
+    # Kept while hidden, or lost and found again where last seen: B when seen again.
+    assert b_id in outputs[-1].user_ids and outputs[-1].n_users == 2
 
 
 def two_views() -> Node:

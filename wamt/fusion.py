@@ -193,9 +193,7 @@ class WamtFusion:
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
                                  fused_var)
-        # Someone hidden behind another body is predicted as long as the node keeps them.
-        bridge_s = np.where(views.hidden, np.inf, s.bridge_s)
-        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, bridge_s)
+        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, now)
         if s.skeleton_profile:

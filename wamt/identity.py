@@ -18,7 +18,9 @@ every sighting, weigh in the re-identification of someone lost.
 
 Where the node knows the cells' sensors, bodies hide one another: a person unseen but predicted behind a
 user's body, in view of that user's sensor, stays predicted, not lost, for up to ``hidden_keep_s`` while
-hidden so.
+hidden so. And a tracker that loses someone because a body stepped in front of them finds that body
+instead: a new user of a cell, well in front of someone that cell lost within ``lost_after_s`` and no other
+cell still follows, with nobody else near, is someone else (who hides them), not them.
 """
 
 from __future__ import annotations
@@ -64,6 +66,9 @@ _FAR = 1e6
 # thickness and the trackers' depth noise).
 _HIDING_RADIUS_M = 0.3
 _HIDING_DEPTH_M = 0.15
+# A cell's new user this much nearer to it than someone it just lost stands in front of them: a body and a
+# half's thickness, beyond what a partly seen body's centre wanders.
+_IN_FRONT_DEPTH_M = 0.25
 _FLOOR = np.array([0, 2])
 
 
@@ -86,6 +91,18 @@ def behind_bodies(points: np.ndarray, sensors: Sensors, centres: np.ndarray) -> 
     """(k, users) whether each world point (k, 3) lies behind each user's body centre (users, 3) and in
     view of that user's sensor (users,), world metres, on the floor plane (bodies stand upright, and their
     centres' heights vary with what the trackers see); False where the sensor is unknown."""
+    offset = points[:, None, _FLOOR] - sensors.positions[None, :, _FLOOR]
+    looking = sensors.axes[:, _FLOOR]
+    looking = looking / np.maximum(np.linalg.norm(looking, axis=-1), 1e-9)[:, None]
+    distance = np.linalg.norm(offset, axis=-1)
+    in_view = np.einsum("kuc,uc->ku", offset, looking) >= distance * np.cos(np.radians(sensors.fov_h_deg / 2))
+    return _shadowed(points, sensors, centres, _HIDING_DEPTH_M) & in_view & (distance <= sensors.range_m)
+
+
+def _shadowed(points: np.ndarray, sensors: Sensors, centres: np.ndarray, depth_m: float) -> np.ndarray:
+    """(k, users) whether each world point (k, 3) lies in the shadow of each user's body (centres (users, 3))
+    seen from that user's sensor (users,), more than depth_m beyond the body, on the floor plane; False
+    where the sensor is unknown."""
     at = sensors.positions[:, _FLOOR]
     ray = centres[:, _FLOOR] - at
     depth = np.linalg.norm(ray, axis=-1)
@@ -93,12 +110,7 @@ def behind_bodies(points: np.ndarray, sensors: Sensors, centres: np.ndarray) -> 
     offset = points[:, None, _FLOOR] - at[None]
     along = np.einsum("kuc,uc->ku", offset, axis)
     across = np.linalg.norm(offset - along[..., None] * axis[None], axis=-1)
-    hides = (along > depth + _HIDING_DEPTH_M) & (across * depth < _HIDING_RADIUS_M * along)
-    looking = sensors.axes[:, _FLOOR]
-    looking = looking / np.maximum(np.linalg.norm(looking, axis=-1), 1e-9)[:, None]
-    distance = np.linalg.norm(offset, axis=-1)
-    in_view = np.einsum("kuc,uc->ku", offset, looking) >= distance * np.cos(np.radians(sensors.fov_h_deg / 2))
-    return hides & in_view & (distance <= sensors.range_m)
+    return (along > depth + depth_m) & (across * depth < _HIDING_RADIUS_M * along)
 
 
 # Bones whose lengths tell people apart where their positions cannot (both lost for seconds): the spine,
@@ -304,18 +316,24 @@ def _pairing_table() -> KeyedTable:
     return KeyedTable({"person": -1})
 
 
+def _lost_by_table() -> KeyedTable:
+    return KeyedTable({"at_s": -math.inf})
+
+
 @dataclass
 class IdentityTracker:
     """Global ids for the users of many cells, kept from merge to merge.
 
     State: the people (key: global id; their centre and velocity, when last seen, when last kept hidden,
-    in how many merges since found or found again, their bone lengths and from how many sightings)
-    and the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id).
+    in how many merges since found or found again, their bone lengths and from how many sightings),
+    the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id) and when
+    a cell last lost a person it was following (key: pair_keys of cell code and global id).
     """
 
     params: IdentityParams = field(default_factory=IdentityParams)
     _people: KeyedTable = field(default_factory=_people_table)
     _pairing: KeyedTable = field(default_factory=_pairing_table)
+    _lost_by: KeyedTable = field(default_factory=_lost_by_table)
     _codes: CellCodes = field(default_factory=CellCodes)
     _next_id: int = 1
 
@@ -326,11 +344,14 @@ class IdentityTracker:
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
-        paired = self._pairing.rows(pair_keys(self._codes(sightings.cells)[sightings.view], sightings.user_ids))
+        codes = self._codes(sightings.cells)[sightings.view]
+        paired = self._pairing.rows(pair_keys(codes, sightings.user_ids))
         before = self._pairing.columns["person"][paired]
         lengths = np.empty((sightings.n_users, len(_SIZE_BONES)))
         _bone_lengths(sightings.positions, sightings.position_confidence, _SIZE_BONES, lengths)
-        rows = self._match(sightings, before, centres, lengths, now)
+        users = sensors[sightings.view] if sensors is not None else None
+        in_front = self._in_front(codes, before, centres, users, now)
+        rows = self._match(sightings, before, centres, lengths, in_front, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
         self._pairing.columns["person"][paired] = ids
@@ -339,6 +360,7 @@ class IdentityTracker:
         if len(self._pairing) > paired.size:
             current = np.zeros(len(self._pairing), dtype=bool)
             current[paired] = True
+            self._remember_lost(~current, now)
             self._pairing.keep(current)
         self._update(rows, centres, lengths, now)
         people = self._people.columns
@@ -369,12 +391,56 @@ class IdentityTracker:
         people["hidden_s"][unseen[kept & hidden]] = now
         return self._people.keys[unseen[kept]], predicted[kept], hidden[kept]
 
+    def _remember_lost(self, gone: np.ndarray, now: float) -> None:
+        """Note which cell lost whom: the pairings ``gone`` (bool per pairing row) whose users left."""
+        person = self._pairing.columns["person"][gone]
+        following = person >= 0
+        if following.any():
+            rows = self._lost_by.rows(pair_keys(self._pairing.keys[gone][following] >> 32, person[following]))
+            self._lost_by.columns["at_s"][rows] = now
+
+    def _in_front(
+        self, codes: np.ndarray, before: np.ndarray, centres: np.ndarray, sensors: Sensors | None, now: float
+    ) -> np.ndarray | None:
+        """(users, people) bool: which new users (paired with nobody before) are a body that stepped in front
+        of a person their cell just lost, and so are not that person; None for none. codes (users,): each
+        user's cell code; sensors: each user's sensor."""
+        p = self.params
+        if len(self._lost_by):
+            self._lost_by.keep(self._lost_by.columns["at_s"] >= now - p.lost_after_s)
+        fresh = np.flatnonzero(before < 0)
+        if sensors is None or fresh.size == 0 or len(self._lost_by) == 0:
+            return None
+        cell, lost_id = self._lost_by.keys >> 32, self._lost_by.keys & 0xFFFFFFFF
+        rows = self._people.find(lost_id)
+        # Someone another cell still follows is in sight: a new user in front of them may be them.
+        gone = (rows >= 0) & ~(lost_id[:, None] == before[None, before >= 0]).any(axis=1)
+        if not gone.any():
+            return None
+        cell, rows = cell[gone], rows[gone]
+        people = self._people.columns
+        unseen_s = np.clip(now - people["last_seen"], 0.0, p.lost_after_s)
+        predicted = people["centre"] + people["velocity"] * unseen_s[:, None]  # (people, 3)
+        # Where the tracker lost them is where they were: at the edge of its view, say.
+        hidden = _shadowed(predicted[rows], sensors[fresh], centres[fresh], _IN_FRONT_DEPTH_M)
+        hidden &= cell[:, None] == codes[fresh][None, :]  # (lost, fresh)
+        # Among others near, who stepped in front of whom is anyone's guess.
+        near = np.linalg.norm(centres[fresh, None] - predicted[None], axis=-1) <= p.gate_m  # (fresh, people)
+        hidden &= (near.sum(axis=1)[None, :] - near[:, rows].T) == 0
+        if not hidden.any():
+            return None
+        out = np.zeros((before.size, len(self._people)), dtype=bool)
+        lost, user = np.nonzero(hidden)
+        out[fresh[user], rows[lost]] = True
+        return out
+
     def _match(
-        self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, lengths: np.ndarray, now: float
+        self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, lengths: np.ndarray,
+        in_front: np.ndarray | None, now: float,
     ) -> np.ndarray:
         """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
         id of the person each user was paired with in the last merge, -1 for none; lengths: the users'
-        bone lengths."""
+        bone lengths; in_front: (users, people) the pairs that may not match (see :meth:`_in_front`)."""
         view = sightings.view
         people = self._people.columns
         n_users, n_people = centres.shape[0], len(self._people)
@@ -389,6 +455,8 @@ class IdentityTracker:
         lost = np.flatnonzero(unseen_s - p.lost_after_s > 0)
         if lost.size:
             extra[:, lost] = _SIZE_COST_M * _size_mismatch(lengths, people["bones_m"][lost])
+        if in_front is not None:
+            extra[in_front] = _FAR
         cost = np.empty((n_users, n_people))
         rows = np.empty(n_users, dtype=np.int64)
         # Distinct nearest people within a view reach the lower bound (the sum of row minima), so they are

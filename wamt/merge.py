@@ -30,8 +30,7 @@ class Views:
     timestamps, seconds; sensor_positions: (views, 3) world metres; sensor_axes: (views, 3) unit view
     directions, world; noise_m, noise_per_m2: (views,) the
     sensor model's position noise (see :class:`wamt.sensor.SensorModel`). Sensor fields are NaN for a
-    cell with no single sensor behind it (a node below). hidden: (people,) bool, who no view sees because
-    someone's body stands between them and a sensor: they are predicted for as long as the node keeps them.
+    cell with no single sensor behind it (a node below).
     """
 
     positions: np.ndarray
@@ -48,7 +47,6 @@ class Views:
     noise_m: np.ndarray
     noise_per_m2: np.ndarray
     time: float
-    hidden: np.ndarray
 
     @classmethod
     def of_poses(
@@ -69,7 +67,6 @@ class Views:
             view_times=np.full(n_views, time), sensor_positions=np.full((n_views, 3), np.nan),
             sensor_axes=np.full((n_views, 3), np.nan),
             noise_m=np.full(n_views, np.nan), noise_per_m2=np.full(n_views, np.nan), time=time,
-            hidden=np.zeros(n_people, dtype=bool),
         )
 
 

@@ -188,7 +188,7 @@ class Node:
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(sightings, ids, people, _members(people, answer.unseen[answer.hidden]), sensors, now)
+        views = self._gather(sightings, ids, people, sensors, now)
         self._pairs = (people, views.view_cells, views.local_ids)
         self._remember_cells(views, answer.unseen)
         m = self.strategy(views)
@@ -223,10 +223,10 @@ class Node:
         covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
         return answer.unseen[covered | answer.hidden | self._silenced(answer.unseen, silent)]
 
-    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, hidden: np.ndarray,
-                sensors: _SensorRows, now: float) -> Views:
+    def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, sensors: _SensorRows,
+                now: float) -> Views:
         """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen;
-        hidden (people,): who is hidden behind someone; sensors: :meth:`_sensor_rows` of the views."""
+        sensors: :meth:`_sensor_rows` of the views."""
         n_people, n_views = people.size, sightings.n_views
         seen = np.flatnonzero(ids >= 0)
         # The user in each (person, view) place, -1 for none: the tracker matches a person at most once per
@@ -249,7 +249,6 @@ class Node:
             noise_m=sensors.noise_m,
             noise_per_m2=sensors.noise_per_m2,
             time=now,
-            hidden=hidden,
         )
 
     def _silenced(self, unseen: np.ndarray, silent: tuple[str, ...]) -> np.ndarray:
