@@ -66,8 +66,8 @@ _FAR = 1e6
 # thickness and the trackers' depth noise).
 _HIDING_RADIUS_M = 0.3
 _HIDING_DEPTH_M = 0.15
-# A cell's new user this much nearer to it than someone it just lost stands in front of them: a body and a
-# half's thickness, beyond what a partly seen body's centre wanders.
+# A cell's new user this much nearer to it than someone it just lost stands in front of them: about a body's
+# thickness, more than a partly seen body's centre wanders.
 _IN_FRONT_DEPTH_M = 0.25
 _FLOOR = np.array([0, 2])
 
@@ -421,7 +421,7 @@ class IdentityTracker:
         people = self._people.columns
         unseen_s = np.clip(now - people["last_seen"], 0.0, p.lost_after_s)
         predicted = people["centre"] + people["velocity"] * unseen_s[:, None]  # (people, 3)
-        # Where the tracker lost them is where they were: at the edge of its view, say.
+        # In line, whether or not the prediction is still in view: a tracker often loses someone at its edge.
         hidden = _shadowed(predicted[rows], sensors[fresh], centres[fresh], _IN_FRONT_DEPTH_M)
         hidden &= cell[:, None] == codes[fresh][None, :]  # (lost, fresh)
         # Among others near, who stepped in front of whom is anyone's guess.
