@@ -349,8 +349,7 @@ class IdentityTracker:
         before = self._pairing.columns["person"][paired]
         lengths = np.empty((sightings.n_users, len(_SIZE_BONES)))
         _bone_lengths(sightings.positions, sightings.position_confidence, _SIZE_BONES, lengths)
-        users = sensors[sightings.view] if sensors is not None else None
-        in_front = self._in_front(codes, before, centres, users, now)
+        in_front = self._in_front(codes, sightings.view, before, centres, sensors, now)
         rows = self._match(sightings, before, centres, lengths, in_front, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
@@ -400,11 +399,12 @@ class IdentityTracker:
             self._lost_by.columns["at_s"][rows] = now
 
     def _in_front(
-        self, codes: np.ndarray, before: np.ndarray, centres: np.ndarray, sensors: Sensors | None, now: float
+        self, codes: np.ndarray, view: np.ndarray, before: np.ndarray, centres: np.ndarray,
+        sensors: Sensors | None, now: float,
     ) -> np.ndarray | None:
         """(users, people) bool: which new users (paired with nobody before) are a body that stepped in front
-        of a person their cell just lost, and so are not that person; None for none. codes (users,): each
-        user's cell code; sensors: each user's sensor."""
+        of a person their cell just lost, and so are not that person; None for none. codes, view (users,):
+        each user's cell code and view; sensors: each view's sensor."""
         p = self.params
         if len(self._lost_by):
             self._lost_by.keep(self._lost_by.columns["at_s"] >= now - p.lost_after_s)
@@ -422,7 +422,7 @@ class IdentityTracker:
         unseen_s = np.clip(now - people["last_seen"], 0.0, p.lost_after_s)
         predicted = people["centre"] + people["velocity"] * unseen_s[:, None]  # (people, 3)
         # In line, whether or not the prediction is still in view: a tracker often loses someone at its edge.
-        hidden = _shadowed(predicted[rows], sensors[fresh], centres[fresh], _IN_FRONT_DEPTH_M)
+        hidden = _shadowed(predicted[rows], sensors[view[fresh]], centres[fresh], _IN_FRONT_DEPTH_M)
         hidden &= cell[:, None] == codes[fresh][None, :]  # (lost, fresh)
         # Among others near, who stepped in front of whom is anyone's guess.
         near = np.linalg.norm(centres[fresh, None] - predicted[None], axis=-1) <= p.gate_m  # (fresh, people)
