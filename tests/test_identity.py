@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wamt import quaternion
-from wamt.identity import IdentityParams, IdentityTracker, Sensors, behind_bodies
+from wamt.identity import IdentityParams, IdentityTracker, Sensors, behind_bodies, body_centres
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
 from wamt.pose import Frame, Sightings
 
@@ -241,3 +241,19 @@ def test_a_new_user_in_front_of_someone_their_cell_just_lost_is_the_body_that_hi
         # A stays predicted, hidden behind the newcomer, who is someone else.
         assert out[-1][1].unseen.tolist() == [a] and out[-1][1].hidden.tolist() == [True]
         assert out[-1][0] == [a + 1]
+
+
+def test_a_person_is_predicted_along_the_floor_though_their_seen_centre_rises():
+    # Walking at 1 m/s into a low sensor's view: the tracker sees more of the body each frame, and the
+    # body's centre rises with it; then the tracker loses them.
+    tracker = IdentityTracker()
+    for k in range(10):
+        frame_ = frame("a", k * DT, {1: (k * DT, 2.0)})
+        rising = Sightings.of_frames([frame_])
+        rising.positions[..., 1] += 0.05 * k
+        tracker.assign(rising, k * DT)
+    answer = tracker.assign(Sightings.of_frames([frame("a", 12 * DT, {})]), 12 * DT)
+    last_y = float(body_centres(rising.positions, rising.position_confidence)[0, 1])
+    (centre,) = answer.unseen_centres
+    assert centre[1] == pytest.approx(last_y)
+    assert centre[0] > 9 * DT + 0.5 * 3 * DT

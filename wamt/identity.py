@@ -227,9 +227,9 @@ def _nearest(centres, centre, velocity, unseen_s, lost_after_s, gate_m, reidenti
 @Kernel
 def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, last_seen, hidden_s, hits):
     """Each person (table rows) to the mean of the centres (users, 3) of the users who are them (rows
-    (users,)), with a velocity smoothed from the step and bounded by max_speed_m_s; someone back after
-    more than lost_after_s neither seen nor kept hidden (hidden_s: when last kept so) starts counting
-    merges (hits) and their velocity afresh; in place."""
+    (users,)), with a velocity along the floor smoothed from the step and bounded by max_speed_m_s; someone
+    back after more than lost_after_s neither seen nor kept hidden (hidden_s: when last kept so) starts
+    counting merges (hits) and their velocity afresh; in place."""
     counts = np.zeros(centre.shape[0], dtype=np.int64)
     totals = np.zeros(centre.shape)
     for u in range(rows.size):
@@ -245,13 +245,14 @@ def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, las
             hits[k] = 0
             velocity[k, 0], velocity[k, 1], velocity[k, 2] = 0.0, 0.0, 0.0
         if hits[k] > 0 and dt > 1e-3:
-            sx, sy, sz = (x - centre[k, 0]) / dt, (y - centre[k, 1]) / dt, (z - centre[k, 2]) / dt
-            speed = math.sqrt(sx * sx + sy * sy + sz * sz)
+            # People walk, they do not fly: a body's centre rises and falls with how much of it the trackers
+            # see, and that rise would both lift the prediction and, within the speed bound, slow it down.
+            sx, sz = (x - centre[k, 0]) / dt, (z - centre[k, 2]) / dt
+            speed = math.sqrt(sx * sx + sz * sz)
             if speed > max_speed_m_s:
                 scale = max_speed_m_s / speed
-                sx, sy, sz = sx * scale, sy * scale, sz * scale
+                sx, sz = sx * scale, sz * scale
             velocity[k, 0] = 0.7 * velocity[k, 0] + 0.3 * sx
-            velocity[k, 1] = 0.7 * velocity[k, 1] + 0.3 * sy
             velocity[k, 2] = 0.7 * velocity[k, 2] + 0.3 * sz
         centre[k, 0], centre[k, 1], centre[k, 2] = x, y, z
         last_seen[k] = now
