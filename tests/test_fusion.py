@@ -272,10 +272,11 @@ def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_f
     assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
 
 
-def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_before():
-    # A walker heading +X, watched from ahead, is gone for 1.5 s and comes back facing -X, watched
-    # from ahead again, labels right and feet out of view: the old walking direction would call the
-    # view mirrored.
+@pytest.mark.parametrize("gap_s", [0.4, 1.5])
+def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s):
+    # A walker heading +X, watched from ahead, is gone for gap_s (0.4 s: still within the bridge, time
+    # enough to turn round) and comes back facing -X, watched from ahead again, labels right and feet out
+    # of view, a new user of its tracker: the old walking direction and pose would call the view mirrored.
     settings = plain(unmirror=True, filter="kalman")
     fusion = WamtFusion(settings)
     for k in range(30):
@@ -284,7 +285,7 @@ def test_someone_back_after_a_long_gap_is_judged_afresh_not_by_how_they_walked_b
     no_feet = np.ones(N_JOINTS)
     no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
     back = standing(waist=(0.5, 1.0, 0.0), heading_deg=270.0)
-    fused = fusion(views([back], [[-3.0, 1.0, 0.0]], conf=no_feet, t=1.0 + 1.5))
+    fused = fusion(views([back], [[-3.0, 1.0, 0.0]], conf=no_feet, t=29 / 30 + gap_s, local_ids=[[2]]))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 

@@ -108,6 +108,9 @@ _RELAX_S = 0.1
 _WALKING_M_S = 1.0
 # How fast a person no view holds slows down.
 _COAST_S = 0.5
+# How long out of the merge a person's pose and velocity still tell where they face: a walker turns round in
+# under a second, so after a quarter of one they may face a good way off.
+_TURN_MEMORY_S = 0.25
 
 
 class WamtFusion:
@@ -159,10 +162,10 @@ class WamtFusion:
         # sums over the axes are sums of planes, and (people, views, joints) masks broadcast along the first
         # axis. pos is the merge's own copy, changed in place.
         predicted = _by_axis(tracks.predict(dt_s))
-        # Someone back after more than a gap the filter bridges may have turned or stopped meanwhile: their
-        # old pose and velocity would misplace their views and mislead the mirror decision.
+        # Someone back after a gap may have turned or stopped meanwhile: their old pose and velocity would
+        # misplace their views and mislead the mirror decision.
         velocity, followed = person["velocity_m_s"], person["followed"]
-        back = dt_s > s.bridge_s
+        back = dt_s > min(_TURN_MEMORY_S, s.bridge_s)
         if back.any():
             velocity = np.where(back[:, None], 0.0, velocity)
             followed = np.where(back, 0, followed)
