@@ -388,12 +388,12 @@ def test_the_filter_bridges_short_gaps_only():
 def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
     turn = quaternion.from_axis_angle(UP, math.pi)
     # The left shin swung 30 degrees forward: the knee's rotation says so, while no view sees the ankle or
-    # the foot (below a near sensor's view).
+    # the foot (below a near sensor's view), nor gives the ankle a rotation: the foot stands flat.
     shin = quaternion.multiply(turn, quaternion.from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(-30)))
     knee, ankle, foot = (joint_index(f"left_{n}") for n in ("knee", "ankle", "foot"))
     truth = standing()
     truth[ankle] = truth[knee] + quaternion.rotate(shin, REST_OFFSETS_M[ankle])
-    truth[foot] = truth[ankle] + quaternion.rotate(shin, REST_OFFSETS_M[foot])
+    truth[foot] = truth[ankle] + quaternion.rotate(turn, REST_OFFSETS_M[foot])
     conf = np.ones(N_JOINTS)
     conf[[ankle, foot]] = 0.0
     seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
@@ -409,6 +409,33 @@ def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
     bare = WamtFusion(plain())(seen)
     assert not np.isfinite(bare.positions[0, [ankle, foot]]).any()
     assert (bare.position_confidence[0, [ankle, foot]] == 0).all()
+
+
+def test_a_lower_leg_with_no_rotation_known_hangs_from_the_knee_not_along_the_thigh():
+    # Mid-stride, the left thigh swung 30 degrees forward; the view sees the knee but gives it no
+    # rotation, and sees neither the ankle nor the foot. A walker's shin swings back and forth about the
+    # vertical, so the best guess hangs it straight down from the knee, the foot flat; the thigh's line
+    # would put the ankle 0.2 m forward.
+    turn = quaternion.from_axis_angle(UP, math.pi)
+    thigh = quaternion.multiply(turn, quaternion.from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(-30)))
+    hip, knee, ankle, foot = (joint_index(f"left_{n}") for n in ("hip", "knee", "ankle", "foot"))
+    truth = standing()
+    truth[knee] = truth[hip] + quaternion.rotate(thigh, REST_OFFSETS_M[knee])
+    truth[ankle] = truth[knee] + quaternion.rotate(turn, REST_OFFSETS_M[ankle])
+    truth[foot] = truth[ankle] + quaternion.rotate(turn, REST_OFFSETS_M[foot])
+    conf = np.ones(N_JOINTS)
+    conf[[ankle, foot]] = 0.0
+    seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
+    rotations = np.tile(turn, (1, 1, N_JOINTS, 1))
+    rotations[0, 0, hip] = thigh
+    rotation_conf = seen.rotation_confidence.copy()
+    rotation_conf[0, 0, knee] = 0.0
+    seen = dataclasses.replace(seen, rotations=np.where(rotation_conf[..., None] > 0, rotations, np.nan),
+                               rotation_confidence=rotation_conf)
+    fused = WamtFusion(plain(complete_skeleton=True))(seen)
+    for j in (ankle, foot):
+        np.testing.assert_allclose(fused.positions[0, j], truth[j], atol=1e-9)
+        assert fused.position_confidence[0, j] == 0.1
 
 
 def test_a_person_no_view_holds_moves_as_one_body_and_relaxes_to_a_symmetric_stance():

@@ -386,6 +386,11 @@ _BONE_OF_JOINT[_BONE_CHILD] = np.arange(_BONES)
 _REST_LENGTHS_M = np.sqrt(np.square(REST_OFFSETS_M[_BONE_CHILD]).sum(axis=-1))
 # Each bone's direction in the rest pose, (bones, 3).
 _REST_DIRECTIONS = REST_OFFSETS_M[_BONE_CHILD] / _REST_LENGTHS_M[:, None]
+# Where a segment's rotation is not known it takes its parent's, except in the lower leg, which takes the
+# waist's: a walker's shin swings about the vertical and the foot mostly stands flat, while the thigh's or the
+# shin's way would double their swing.
+_ROTATION_FROM = np.array(PARENTS, dtype=np.intp)
+_ROTATION_FROM[[joint_index(f"{s}_{j}") for s in ("left", "right") for j in ("knee", "ankle")]] = _WAIST
 _COMPLETED_CONFIDENCE = 0.1
 # Rounds of moving bone ends towards the profile's lengths.
 _HOLD_ROUNDS = 3
@@ -424,7 +429,7 @@ def _place(pose, conf, variance, rot, rconf, lengths, out_pose, out_conf, out_va
                 turn[j, c] = rot[p, j, c] if rconf[p, j] > 0 else math.nan
         for j in _TOP_DOWN:
             if math.isnan(turn[j, 3]):
-                turn[j] = turn[PARENTS[j]]
+                turn[j] = turn[_ROTATION_FROM[j]]
         for j in _TOP_DOWN:
             if not math.isnan(pose[p, j, 0]):
                 continue
