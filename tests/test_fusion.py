@@ -363,9 +363,11 @@ def test_the_filters_treat_each_person_on_their_own(name):
         measured[1, :5] = np.nan if k % 7 == 0 else measured[1, :5]
         variance = np.full(shape, 0.02**2)
         dt = np.array([1 / 30, 1 / 15 if k % 3 else 0.0])
-        together, bridged = filt.update(together, measured, variance, dt, 0.2)
+        bridge_s = np.array([0.2, 0.1])
+        together, bridged = filt.update(together, measured, variance, dt, bridge_s)
         for p in range(2):
-            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1], 0.2)
+            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1],
+                                                  bridge_s[p:p + 1])
             np.testing.assert_allclose(together.position[p], alone[p].position[0], equal_nan=True)
             assert (bridged[p] == alone_bridged[0]).all()
     assert np.isfinite(together.position).all()
@@ -436,6 +438,23 @@ def test_a_lower_leg_with_no_rotation_known_hangs_from_the_knee_not_along_the_th
     for j in (ankle, foot):
         np.testing.assert_allclose(fused.positions[0, j], truth[j], atol=1e-9)
         assert fused.position_confidence[0, j] == 0.1
+
+
+@pytest.mark.parametrize("seen_frames", [2, 30])
+def test_a_person_is_predicted_no_longer_than_they_were_seen(seen_frames):
+    # A walker glimpsed for two frames (at the edge of a view, say) says little of where they go next: they
+    # are predicted for no longer than that; one seen for a second is bridged for the full 0.5 s.
+    fusion = WamtFusion(plain(filter="kalman"))
+    sensors = [[0.0, 1.0, 0.0]]
+    for k in range(seen_frames):
+        fusion(views([standing(waist=(0.0, 1.0, 3.0 - k / 30))], sensors, t=k / 30))
+    nobody = np.zeros(N_JOINTS)
+    predicted = []
+    for k in range(seen_frames, seen_frames + 6):
+        fused = fusion(views([standing()], sensors, conf=nobody, t=k / 30))
+        held = np.isfinite(fused.positions[0]).all() and (fused.position_confidence[0] == 0.25).all()
+        predicted.append(bool(held))
+    assert predicted == ([True, False, False, False, False, False] if seen_frames == 2 else [True] * 6)
 
 
 def test_a_person_no_view_holds_moves_as_one_body_and_relaxes_to_a_symmetric_stance():

@@ -93,6 +93,10 @@ _PERSON_DEFAULTS = {
     "velocity_m_s": np.zeros(3),
     # How many merges that velocity has followed (since the person was first seen, or back after a gap).
     "followed": 0,
+    # When the person's current stretch in view began (first seen, or back after a gap) and when a view last
+    # held them: they are predicted for no longer than they were seen.
+    "seen_from_s": math.nan,
+    "seen_until_s": math.nan,
     **TRACK_DEFAULTS,
     "profile_started_s": math.nan,
     "bone_lengths_m": np.full(_BONES, math.nan),
@@ -101,7 +105,8 @@ _PERSON_DEFAULTS = {
 # How much of the waist's filtered velocity each merge adds to the smoothed one.
 _FOLLOW_SHARE = 0.15
 # What a merge reads of each person's state.
-_TRACKED = ("last_s", "velocity_m_s", "followed", "position", "velocity", "unseen_s", "covariance")
+_TRACKED = ("last_s", "velocity_m_s", "followed", "seen_from_s", "seen_until_s", "position", "velocity",
+            "unseen_s", "covariance")
 # How fast the limbs of a person no view holds relax towards a symmetric stance: a walker's feet change
 # places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
 _RELAX_S = 0.1
@@ -192,13 +197,18 @@ class WamtFusion:
         unseen = np.isnan(measured[..., 0]).all(axis=1)
         if unseen.any():
             tracks = _as_one_body(tracks, unseen, dt_s)
+        # A glimpse says little of where someone goes next: a person is predicted for at most as long as
+        # they were seen.
+        seen_from = np.where(np.isnan(person["seen_from_s"]) | back, now, person["seen_from_s"])
+        seen_until = np.where(unseen, person["seen_until_s"], now)
+        bridge_s = np.minimum(s.bridge_s, np.nan_to_num(seen_until - seen_from))
         fused_before = self._fused_before(views)
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
                                  fused_var)
-        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, s.bridge_s)
+        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
-        self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, now)
+        self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, seen_from, seen_until, now)
         if s.skeleton_profile:
             fused = self._hold_bones(rows, fused, fused_conf, now)
         return Merged(fused, fused_rot, fused_conf, fused_rconf, count)
@@ -214,7 +224,7 @@ class WamtFusion:
         return views.view_times <= until
 
     def _store(self, rows: np.ndarray, tracks: Tracks, velocity_m_s: np.ndarray, followed: np.ndarray,
-               now: float) -> None:
+               seen_from_s: np.ndarray, seen_until_s: np.ndarray, now: float) -> None:
         columns = self._people.columns
         columns["position"][rows] = tracks.position
         columns["velocity"][rows] = tracks.velocity
@@ -222,6 +232,8 @@ class WamtFusion:
         columns["covariance"][rows] = tracks.covariance
         columns["velocity_m_s"][rows] = velocity_m_s
         columns["followed"][rows] = followed
+        columns["seen_from_s"][rows] = seen_from_s
+        columns["seen_until_s"][rows] = seen_until_s
         columns["last_s"][rows] = now
 
     def _forget(self, now: float) -> None:

@@ -3,7 +3,7 @@
 The filters work on the joints of many people at once: :class:`Tracks` holds their state as
 (people, joints, ...) arrays, and a filter turns the tracks, one measurement per joint and each person's
 time step into new tracks. Per joint the tracks keep how long ago it was last measured: a joint without
-a measurement is predicted for up to ``bridge_s`` and then given up. A measurement further than
+a measurement is predicted for up to its person's ``bridge_s`` and then given up. A measurement further than
 ``RESET_M`` from the prediction restarts its joint: the person has been confused with someone else, or
 was found again somewhere new, and smoothing towards it would only lag.
 """
@@ -52,20 +52,20 @@ class Tracks:
 
 class JointFilter(Protocol):
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         """New tracks after each person's ``dt_s`` (P,), and (P, J) where the value is a prediction;
-        bridge_s: how long a joint is predicted without a measurement.
+        bridge_s (P,): how long each person's joints are predicted without a measurement.
 
         measured: (P, J, 3) metres, NaN where not measured; variance: (P, J) metres^2 per axis.
         """
         ...
 
 
-def _settle(tracks: Tracks, seen: np.ndarray, bridge_s: float) -> tuple[Tracks, np.ndarray]:
-    """Give up joints unseen for longer than bridge_s; the tracks and which values are predictions."""
+def _settle(tracks: Tracks, seen: np.ndarray, bridge_s: np.ndarray) -> tuple[Tracks, np.ndarray]:
+    """Give up joints unseen for longer than bridge_s (P,); the tracks and which values are predictions."""
     unseen = np.where(seen, 0.0, tracks.unseen_s)
-    lost = unseen > bridge_s
+    lost = unseen > bridge_s[:, None]
     if not lost.any():
         return Tracks(tracks.position, tracks.velocity, unseen, tracks.covariance), ~seen
     settled = Tracks(np.where(lost[..., None], np.nan, tracks.position),
@@ -80,7 +80,7 @@ class KalmanFilter:
     acceleration_m_s2: float
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 0.0)
         q = self.acceleration_m_s2**2
@@ -100,7 +100,7 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             out_position, out_velocity, out_unseen_s, out_covariance, predicted):
     """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the
     measurement where there is one, restarted where it is further than RESET_M off, given up where unseen
-    for longer than bridge_s; predicted (P, J) says where the value is a prediction. Element by element:
+    for longer than bridge_s[p]; predicted (P, J) says where the value is a prediction. Element by element:
     a joint takes a few dozen scalar steps."""
     n_people, n_joints = unseen_s.shape
     for p in range(n_people):
@@ -121,7 +121,7 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             # Further off, a joint starts afresh.
             correct = seen and math.sqrt(rx * rx + ry * ry + rz * rz) <= RESET_M
             unseen = 0.0 if seen else unseen_s[p, j] + step
-            lost = unseen > bridge_s
+            lost = unseen > bridge_s[p]
             out_unseen_s[p, j] = unseen
             predicted[p, j] = not seen and not lost
             vx, vy, vz = velocity[p, j, 0], velocity[p, j, 1], velocity[p, j, 2]
@@ -153,7 +153,7 @@ class OneEuroFilter:
     derivative_cutoff_hz: float = 1.0
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 1e-6)[:, None, None]
         seen = np.isfinite(measured).all(axis=-1)
@@ -183,7 +183,7 @@ class PassThrough:
     """No filtering: the fused positions as they are, and no bridging."""
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: float
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         return replace(tracks, position=measured.copy()), np.zeros(measured.shape[:2], dtype=bool)
 
