@@ -387,6 +387,21 @@ def test_the_filter_bridges_short_gaps_only():
     assert gone.position_confidence[0, HAND] == 0.0 or not np.isfinite(gone.positions[0, HAND]).all()
 
 
+def below_the_view(truth, turn, rotations, no_rotation=()) -> Views:
+    """A view of ``truth`` that sees neither the left ankle nor the left foot; every segment turned by ``turn``
+    but those in ``rotations`` (joint: quaternion), and no rotation given for the joints ``no_rotation``."""
+    conf = np.ones(N_JOINTS)
+    conf[[joint_index("left_ankle"), joint_index("left_foot")]] = 0.0
+    seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
+    turned = np.tile(turn, (1, 1, N_JOINTS, 1))
+    for joint, rotation in rotations.items():
+        turned[0, 0, joint] = rotation
+    rotation_conf = seen.rotation_confidence.copy()
+    rotation_conf[0, 0, list(no_rotation)] = 0.0
+    return dataclasses.replace(seen, rotations=np.where(rotation_conf[..., None] > 0, turned, np.nan),
+                               rotation_confidence=rotation_conf)
+
+
 def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
     turn = quaternion.from_axis_angle(UP, math.pi)
     # The left shin swung 30 degrees forward: the knee's rotation says so, while no view sees the ankle or
@@ -396,12 +411,7 @@ def test_a_joint_no_view_holds_is_placed_from_its_parent_and_its_rotation():
     truth = standing()
     truth[ankle] = truth[knee] + quaternion.rotate(shin, REST_OFFSETS_M[ankle])
     truth[foot] = truth[ankle] + quaternion.rotate(turn, REST_OFFSETS_M[foot])
-    conf = np.ones(N_JOINTS)
-    conf[[ankle, foot]] = 0.0
-    seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
-    rotations = np.tile(turn, (1, 1, N_JOINTS, 1))
-    rotations[0, 0, knee] = shin
-    seen = dataclasses.replace(seen, rotations=np.where(conf[:, None] > 0, rotations, np.nan))
+    seen = below_the_view(truth, turn, {knee: shin})
     fused = WamtFusion(plain(complete_skeleton=True))(seen)
     for j in (ankle, foot):
         np.testing.assert_allclose(fused.positions[0, j], truth[j], atol=1e-9)
@@ -425,15 +435,7 @@ def test_a_lower_leg_with_no_rotation_known_hangs_from_the_knee_not_along_the_th
     truth[knee] = truth[hip] + quaternion.rotate(thigh, REST_OFFSETS_M[knee])
     truth[ankle] = truth[knee] + quaternion.rotate(turn, REST_OFFSETS_M[ankle])
     truth[foot] = truth[ankle] + quaternion.rotate(turn, REST_OFFSETS_M[foot])
-    conf = np.ones(N_JOINTS)
-    conf[[ankle, foot]] = 0.0
-    seen = views([truth], [[0.0, 1.0, 0.0]], conf=conf)
-    rotations = np.tile(turn, (1, 1, N_JOINTS, 1))
-    rotations[0, 0, hip] = thigh
-    rotation_conf = seen.rotation_confidence.copy()
-    rotation_conf[0, 0, knee] = 0.0
-    seen = dataclasses.replace(seen, rotations=np.where(rotation_conf[..., None] > 0, rotations, np.nan),
-                               rotation_confidence=rotation_conf)
+    seen = below_the_view(truth, turn, {hip: thigh}, no_rotation=[knee])
     fused = WamtFusion(plain(complete_skeleton=True))(seen)
     for j in (ankle, foot):
         np.testing.assert_allclose(fused.positions[0, j], truth[j], atol=1e-9)
