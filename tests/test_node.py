@@ -76,6 +76,22 @@ def test_deadline_merges_without_the_late_cell():
     assert merged is not None and merged.n_users == 1
 
 
+def test_a_merge_is_stamped_with_its_data_time_so_a_slow_cells_sighting_does_not_go_back_in_time():
+    # Both sensors deliver 3 periods after they look, b half a period later still (a Kinect v1 beside a
+    # v2): a merge knows the world only as of its frames' time, whether they show someone or nobody.
+    n = node("a", "b")
+    lag, slower, merged = 3 * PERIOD, 0.5 * PERIOD, []
+    for k in range(4):
+        now = k * PERIOD
+        n.submit(frame("a", now - lag), now)
+        someone = ((0, 1, 2),) if k >= 2 else ()
+        merged.append(n.submit(frame("b", now - lag - slower, *someone), now))
+    assert [m.n_users for m in merged] == [0, 0, 1, 1]
+    stamps = [m.timestamp for m in merged]
+    assert stamps == pytest.approx([-lag, PERIOD - lag, 2 * PERIOD - lag - slower, 3 * PERIOD - lag - slower])
+    assert np.all(np.diff(stamps) > 0)
+
+
 def test_a_cell_that_delivers_again_before_the_others_merges_the_overdue_round():
     n = node("a", "b")
     n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)

@@ -71,6 +71,7 @@ class Node:
     stats: NodeStats = field(default_factory=NodeStats)
     _latest: dict[str, _Latest] = field(default_factory=dict)
     _last_merge: float = -math.inf
+    _last_as_of: float = -math.inf  # the time the last merge showed the world at
     _started: float | None = None
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
@@ -167,19 +168,35 @@ class Node:
     def _merge(self, now: float) -> Frame:
         started = time.perf_counter()
         horizon = self._valid_since(now)
-        frames = [latest.frame for latest in self._latest.values()
-                  if latest.tracking and latest.received >= horizon]
+        valid = [latest for latest in self._latest.values() if latest.received >= horizon]
+        frames = [latest.frame for latest in valid if latest.tracking]
         silent = tuple(c for c, latest in self._latest.items() if latest.received < horizon)
-        merged = self._merge_frames(frames, silent, now)
-        self._last_merge = now
+        merged = self._merge_frames(frames, silent, now, self._as_of(frames, valid, now))
+        self._last_merge, self._last_as_of = now, merged.timestamp
         self._sequence += 1
         self.stats.merges += 1
         self.stats.merge_seconds += time.perf_counter() - started
         self.stats.last_users = merged.n_users
         return merged
 
-    def _merge_frames(self, frames: list[Frame], silent: tuple[str, ...], now: float) -> Frame:
-        """Merge ``frames``; ``silent``: the cells whose latest frame is no longer valid."""
+    def _as_of(self, frames: list[Frame], valid: list[_Latest], now: float) -> float:
+        """The time a merge at ``now`` shows the world at: that of its newest sighting (frames: those that
+        track someone); with none, the last merge's advanced by the time since, up to the newest valid
+        frame."""
+        if frames:
+            return max(f.timestamp for f in frames)
+        # Not the time of the merge: a frame that shows nobody stamped so would claim a moment no sensor has
+        # seen yet, and the sighting that comes in next, older than that, would seem to go back in time. Nor
+        # the newest frame's alone: people kept in the merge while unseen would then leap from one sensor's
+        # clock to another's (each lags by its own latency).
+        newest = max((latest.frame.timestamp for latest in valid), default=now)
+        if math.isfinite(self._last_as_of):
+            return min(newest, self._last_as_of + (now - self._last_merge))
+        return newest
+
+    def _merge_frames(self, frames: list[Frame], silent: tuple[str, ...], now: float, as_of: float) -> Frame:
+        """Merge ``frames`` at ``now``; ``silent``: the cells whose latest frame is no longer valid; as_of: the
+        newest timestamp of the data merged."""
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
@@ -187,19 +204,19 @@ class Node:
         people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent))))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
-            return Frame.empty(self.name, now, self._sequence)
-        views = self._gather(sightings, ids, people, sensors, now)
+            return Frame.empty(self.name, as_of, self._sequence)
+        views = self._gather(sightings, ids, people, sensors, as_of)
         self._pairs = (people, views.view_cells, views.local_ids)
         self._remember_cells(views, answer.unseen)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
         if not placed.any():
-            return Frame.empty(self.name, now, self._sequence)
+            return Frame.empty(self.name, as_of, self._sequence)
         if placed.all():
             placed = slice(None)
         return Frame(
             cell=self.name,
-            timestamp=float(sightings.timestamps.max()) if frames else now,
+            timestamp=as_of,
             sequence=self._sequence,
             user_ids=people[placed],
             positions=m.positions[placed],
@@ -224,9 +241,9 @@ class Node:
         return answer.unseen[covered | answer.hidden | self._silenced(answer.unseen, silent)]
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, sensors: _SensorRows,
-                now: float) -> Views:
+                as_of: float) -> Views:
         """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen;
-        sensors: :meth:`_sensor_rows` of the views."""
+        sensors: :meth:`_sensor_rows` of the views; as_of: the merge's time."""
         n_people, n_views = people.size, sightings.n_views
         seen = np.flatnonzero(ids >= 0)
         # The user in each (person, view) place, -1 for none: the tracker matches a person at most once per
@@ -248,7 +265,7 @@ class Node:
             sensor_axes=sensors.sensors.axes,
             noise_m=sensors.noise_m,
             noise_per_m2=sensors.noise_per_m2,
-            time=now,
+            time=as_of,
         )
 
     def _silenced(self, unseen: np.ndarray, silent: tuple[str, ...]) -> np.ndarray:
