@@ -272,16 +272,20 @@ def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_f
     assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
 
 
-@pytest.mark.parametrize("gap_s", [0.4, 1.5])
-def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s):
+@pytest.mark.parametrize("gap_s, predicted", [(0.4, False), (1.5, False), (0.8, True)])
+def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s, predicted):
     # A walker heading +X, watched from ahead, is gone for gap_s (0.4 s: still within the bridge, time
-    # enough to turn round) and comes back facing -X, watched from ahead again, labels right and feet out
-    # of view, a new user of its tracker: the old walking direction and pose would call the view mirrored.
+    # enough to turn round), out of the merge or kept in it unseen (hidden behind someone), and comes back
+    # facing -X, watched from ahead again, labels right and feet out of view, a new user of its tracker: the
+    # old walking direction and pose would call the view mirrored.
     settings = plain(unmirror=True, filter="kalman")
     fusion = WamtFusion(settings)
     for k in range(30):
         pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
         fusion(views([pose], [[4.0, 1.0, 0.0]], t=k / 30))
+    for k in range(30, 29 + round(gap_s * 30)) if predicted else ():
+        unseen = fusion(views([pose], [[4.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+        assert (unseen.position_confidence[0] == 0.25).all()
     no_feet = np.ones(N_JOINTS)
     no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
     back = standing(waist=(0.5, 1.0, 0.0), heading_deg=270.0)
@@ -459,6 +463,22 @@ def test_a_person_is_predicted_no_longer_than_they_were_seen(seen_frames):
     assert predicted == ([True, False, False, False, False, False] if seen_frames == 2 else [True] * 6)
 
 
+def test_a_person_no_view_holds_is_bridged_longer_than_a_joint_no_view_holds_of_someone_in_view():
+    # A node keeps someone no view holds for longer only while they are hidden behind another body.
+    sensors, hidden_s = [[0.0, 1.0, 0.0]], []
+    for conf in (np.eye(N_JOINTS)[HAND] == 0, np.zeros(N_JOINTS)):
+        fusion = WamtFusion(plain(filter="kalman"))
+        for k in range(60):
+            fusion(views([standing()], sensors, t=k / 30))
+        held = [np.isfinite(fusion(views([standing()], sensors, conf=conf, t=k / 30)).positions[0, HAND]).all()
+                for k in range(60, 120)]
+        hidden_s.append(held.index(False) / 30)
+    hand_s, body_s = hidden_s
+    settings = FusionSettings()
+    assert hand_s == pytest.approx(settings.bridge_s, abs=0.04)
+    assert body_s == pytest.approx(settings.bridge_hidden_s, abs=0.04)
+
+
 def test_a_person_no_view_holds_moves_as_one_body_and_relaxes_to_a_symmetric_stance():
     left_foot, right_foot = joint_index("left_foot"), joint_index("right_foot")
     left_hip, right_hip = joint_index("left_hip"), joint_index("right_hip")
@@ -492,6 +512,11 @@ def test_someone_standing_whom_no_view_holds_for_a_moment_keeps_their_pose():
     for k in range(45, 51):
         gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
     np.testing.assert_allclose(gone.positions[0], last.positions[0], atol=0.01)
+    # Unseen for long enough to have turned round, they may face either way: which hand is up is unknown.
+    for k in range(51, 66):
+        gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+    raised = gone.positions[0, [LEFT_HAND, HAND], 1] - last.positions[0, HAND, 1]
+    np.testing.assert_allclose(raised, [0.2, 0.2], atol=0.02)
 
 
 def test_bones_are_held_to_the_learned_profile():

@@ -77,6 +77,7 @@ class FusionSettings:
     one_euro_min_cutoff_hz: float = 1.5
     one_euro_beta_s_m: float = 4.0
     bridge_s: float = 0.5
+    bridge_hidden_s: float = 1.5
     skeleton_profile: bool = True
     profile_seconds: float = 2.0
     refine_calibration: bool = True
@@ -170,7 +171,8 @@ class WamtFusion:
         # Someone back after a gap may have turned or stopped meanwhile: their old pose and velocity would
         # misplace their views and mislead the mirror decision.
         velocity, followed = person["velocity_m_s"], person["followed"]
-        back = dt_s > min(_TURN_MEMORY_S, s.bridge_s)
+        seen = (views.position_confidence > 0).any(axis=(1, 2))
+        back = (dt_s > min(_TURN_MEMORY_S, s.bridge_s)) | (seen & (now - person["seen_until_s"] > s.bridge_s))
         if back.any():
             velocity = np.where(back[:, None], 0.0, velocity)
             followed = np.where(back, 0, followed)
@@ -201,7 +203,8 @@ class WamtFusion:
         # they were seen.
         seen_from = np.where(np.isnan(person["seen_from_s"]) | back, now, person["seen_from_s"])
         seen_until = np.where(unseen, person["seen_until_s"], now)
-        bridge_s = np.minimum(s.bridge_s, np.nan_to_num(seen_until - seen_from))
+        bridge_s = np.minimum(np.where(unseen, s.bridge_hidden_s, s.bridge_s),
+                              np.nan_to_num(seen_until - seen_from))
         fused_before = self._fused_before(views)
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
@@ -302,10 +305,12 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     mirrored -= 2.0 * (mirrored * across[:, None]).sum(axis=-1, keepdims=True) * across[:, None]
     target = 0.5 * (offsets + mirrored)
     target = np.where(np.isfinite(target), target, offsets)
-    # Only a moving body's limbs swing through phases no longer known: someone standing keeps their pose.
+    # Only a moving body's limbs swing through phases no longer known: someone standing keeps their pose,
+    # unless out of sight for long enough to have turned round, which would swap their left and right.
     walk = tracks.velocity[unseen, _WAIST, ::2]
     pace = np.minimum(np.sqrt((walk * walk).sum(axis=-1)) / _WALKING_M_S, 1.0)
-    share = (1.0 - np.exp(-np.maximum(dt_s[unseen], 0.0) / _RELAX_S)) * np.where(np.isfinite(pace), pace, 0.0)
+    pace = np.where(tracks.unseen_s[unseen, _WAIST] > _TURN_MEMORY_S, 1.0, np.where(np.isfinite(pace), pace, 0.0))
+    share = (1.0 - np.exp(-np.maximum(dt_s[unseen], 0.0) / _RELAX_S)) * pace
     position[unseen] = position[unseen, _WAIST:_WAIST + 1] + offsets + share[:, None, None] * (target - offsets)
     # Along the floor, slowing down: a walker's bob would lift the body, and someone out of every tracker's
     # sight has as likely stopped or turned as walked on.
