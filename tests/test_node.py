@@ -10,7 +10,7 @@ from wamt.calibration import Transform
 from wamt.errors import FrameError
 from wamt.fusion import FusionSettings, WamtFusion
 from wamt.identity import IdentityParams, IdentityTracker
-from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
+from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.node import Node
 from wamt.pose import Frame
 from wamt.sensor import sensor_model
@@ -335,3 +335,24 @@ def test_someone_dropped_just_outside_a_view_as_calibrated_is_bridged(degrees, h
     kept = [out.n_users == 1 for out in outputs[15:20]]
     assert all(kept) if held else not any(kept)
     assert outputs[-1].n_users == 1
+
+
+@pytest.mark.parametrize("torso_confidence", [1.0, 0.5])
+def test_someone_lost_with_their_torso_inferred_at_a_view_s_edge_is_kept_for_a_moment_only(torso_confidence):
+    """A person 3 degrees inside the edge of a's view, where its tracker infers what it cannot quite see,
+    whom a loses: with their torso seen clearly, a tracker's dropout, bridged; inferred, they were walking
+    out of the view, and their prediction inside it is soon given up."""
+    n = Node("root", {"a": Transform.identity()}, RATE, merge.strategy("wamt"),
+             sensors={"a": sensor_model("kinect-v2")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    waist = (2.0 * np.tan(np.radians(32.0)), 1.0, 2.0)
+    confidence = np.ones((1, N_JOINTS))
+    confidence[0, joint_index("torso")] = torso_confidence
+    for k in range(30):
+        seen = Frame.from_arrays("a", k * PERIOD, k + 1, np.array([1]), rest_pose(waist)[None],
+                                 np.tile(quaternion.IDENTITY, (1, N_JOINTS, 1)), confidence)
+        assert n.submit(seen, k * PERIOD).n_users == 1
+    kept = [n.submit(frame("a", k * PERIOD, seq=k + 1), k * PERIOD).n_users == 1 for k in range(30, 45)]
+    if torso_confidence == 1.0:
+        assert all(kept[:14])
+    else:
+        assert all(kept[:2]) and not any(kept[4:])

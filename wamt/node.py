@@ -20,6 +20,7 @@ from .compiled import Kernel
 from .errors import FrameError
 from .fusion_config import DEFAULT_STRATEGY
 from .identity import Assignment, IdentityTracker, Sensors
+from .joints import joint_index
 from .merge import ProfilingStrategy, Strategy, Views
 from .pose import Frame, Sightings
 from .sensor import SensorModel
@@ -29,6 +30,9 @@ __all__ = ["Node", "NodeStats"]
 
 DEADLINE_PERIODS = 1.5
 _VIEW_AXIS = np.array([0.0, 0.0, 1.0])
+_TORSO = joint_index("torso")
+# A tracker drops someone at its view's edge for a frame or two; someone who walked out of it is gone.
+_EDGE_DROPOUT_S = 0.1
 # Where a view ends is known only as well as the cell's calibration: a degree off is common, and a person
 # predicted just outside a view may well be inside it.
 _VIEW_EDGE_SLACK_DEG = 1.0
@@ -76,8 +80,11 @@ class Node:
     _sequence: int = 0
     _sensor_sources: tuple[tuple[Transform, ...], tuple[SensorModel | None, ...]] = ((), ())
     _sensors: _SensorRows = field(default_factory=lambda: _SensorRows.of((), ()))
-    # The cells that last saw each person (key: global id), as bits 1 << (cell code % 64).
-    _last_seen_by: KeyedTable = field(default_factory=lambda: KeyedTable({"cells": np.int64(0)}))
+    # The cells that last saw each person (key: global id), as bits 1 << (cell code % 64), where they saw the
+    # torso then (world metres, the mean of their views), whether one of them saw it clearly (not inferred),
+    # and when.
+    _last_seen_by: KeyedTable = field(default_factory=lambda: KeyedTable(
+        {"cells": np.int64(0), "torso_m": np.full(3, np.nan), "torso_clear": False, "at_s": -math.inf}))
     _codes: CellCodes = field(default_factory=CellCodes)
     # Who was who in the last merge: person ids (P,), the views' cells, their user ids (P, V).
     _pairs: tuple[np.ndarray, tuple[str, ...], np.ndarray] = field(
@@ -201,13 +208,13 @@ class Node:
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
         ids = answer.ids
-        people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent))))
+        people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent, now))))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, as_of, self._sequence)
         views = self._gather(sightings, ids, people, sensors, as_of)
         self._pairs = (people, views.view_cells, views.local_ids)
-        self._remember_cells(views, answer.unseen)
+        self._remember_cells(views, answer.unseen, now)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
         if not placed.any():
@@ -226,18 +233,22 @@ class Node:
             weights=m.weights[placed],
         )
 
-    def _still_here(self, answer: Assignment, silent: tuple[str, ...]) -> np.ndarray:
-        """The people no cell saw in this merge whom it keeps (ids); ``silent``: the cells whose latest frame
-        is no longer valid."""
+    def _still_here(self, answer: Assignment, silent: tuple[str, ...], now: float) -> np.ndarray:
+        """The people no cell saw in this merge at ``now`` whom it keeps (ids); ``silent``: the cells whose
+        latest frame is no longer valid."""
         # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
         # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
         # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
         # Whoever walked out of every view goes, and does not come back by being predicted into a view that
-        # shows nobody there: they are not there (they turned, or stopped).
+        # shows nobody there: they are not there (they turned, or stopped). So, after a tracker's moment, does
+        # someone whose torso the trackers last inferred at a view's edge, not hidden: they were walking out
+        # of it, and a prediction inside it is the inward drift of a half-seen body's centre.
         if answer.unseen.size == 0:  # mostly: everyone is in view
             return answer.unseen
         covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
+        if covered.any():
+            covered[covered] = ~self._left_at_an_edge(answer.unseen[covered], now)
         return answer.unseen[covered | answer.hidden | self._silenced(answer.unseen, silent)]
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, sensors: _SensorRows,
@@ -280,8 +291,21 @@ class Node:
         last = np.where(known, self._last_seen_by.columns["cells"][np.maximum(rows, 0)], 0)
         return (last & silent_bits) != 0
 
-    def _remember_cells(self, views: Views, unseen: np.ndarray) -> None:
-        """Note the cells that saw each person of this merge; forget people no longer tracked."""
+    def _left_at_an_edge(self, people: np.ndarray, now: float) -> np.ndarray:
+        """(k,) whether the views last saw each of ``people`` (ids), more than _EDGE_DROPOUT_S before ``now``,
+        with their torso inferred, not clear, within a tracker's inferring margin of a view's edge (or
+        nowhere)."""
+        rows = self._last_seen_by.find(people)
+        known, rows = rows >= 0, np.maximum(rows, 0)
+        columns = self._last_seen_by.columns
+        inferred = known & ~columns["torso_clear"][rows] & (now - columns["at_s"][rows] > _EDGE_DROPOUT_S)
+        if inferred.any():
+            inferred[inferred] = ~self._covered(columns["torso_m"][rows[inferred]], inset=True)
+        return inferred
+
+    def _remember_cells(self, views: Views, unseen: np.ndarray, now: float) -> None:
+        """Note the cells that saw each person of this merge at ``now``, and how; forget people no longer
+        tracked."""
         table = self._last_seen_by
         if len(table) > views.person_ids.size + unseen.size:
             table.keep(_members(table.keys, views.person_ids) | _members(table.keys, unseen))
@@ -290,17 +314,23 @@ class Node:
         seen = cells != 0
         rows = table.rows(views.person_ids[seen])  # first: adding rows replaces the columns
         table.columns["cells"][rows] = cells[seen]
+        torso_conf = views.position_confidence[seen, :, _TORSO]
+        held = torso_conf > 0
+        torso = np.where(held[..., None], views.positions[seen, :, _TORSO], 0.0).sum(axis=1)
+        table.columns["torso_m"][rows] = torso / np.maximum(held.sum(axis=1), 1)[:, None]
+        table.columns["torso_clear"][rows] = (torso_conf >= 1.0).any(axis=1)
+        table.columns["at_s"][rows] = now
 
-    def _covered(self, points: np.ndarray) -> np.ndarray:
+    def _covered(self, points: np.ndarray, inset: bool = False) -> np.ndarray:
         """(k,) whether world points (k, 3) lie in the view of a cell whose sensor model is known, as far as
-        its calibration tells."""
+        its calibration tells; inset: by more than the margin where its tracker infers joints."""
         covered = np.zeros(points.shape[0], dtype=bool)
         if points.shape[0] == 0:
             return covered
         for cell, model in self.sensors.items():
             if cell in self.world_from_cell:
                 in_cell = self.world_from_cell[cell].inverse().apply_points(points)
-                covered |= model.covers(in_cell, _VIEW_EDGE_SLACK_DEG)
+                covered |= model.covers(in_cell, -model.inferred_margin_deg if inset else _VIEW_EDGE_SLACK_DEG)
         return covered
 
     def _sensor_rows(self, cells: tuple[str, ...]) -> _SensorRows:
