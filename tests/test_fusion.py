@@ -257,16 +257,19 @@ def test_a_view_taking_over_from_one_that_never_settled_goes_by_its_own_cues():
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.05
 
 
-def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_few_frames():
-    # A person walking away from the sensor (+Z) at 1 m/s is found by a tracker that swaps the labels;
-    # feet and knees out of view, arms straight: only the walking direction tells.
+@pytest.mark.parametrize("aside_deg", [0.0, 63.0])
+def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_few_frames(aside_deg):
+    # A person facing away from the sensor (+Z), walking at 1 m/s that many degrees to their side of it, is
+    # found by a tracker that swaps the labels; feet and knees out of view, arms straight: only the walking
+    # direction tells, however faintly, and the pose the view's own first frames made is no counter-evidence.
     sensors = [[0.0, 1.0, -1.0]]
     fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
     no_legs = np.ones(N_JOINTS)
     no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
     errors_m = []
+    walk = np.array([math.sin(math.radians(aside_deg)), 0.0, math.cos(math.radians(aside_deg))])
     for k in range(12):
-        pose = standing(waist=(0.0, 1.0, 1.0 + k / 30), heading_deg=0.0)
+        pose = standing(waist=np.array([0.0, 1.0, 1.0]) + walk * k / 30, heading_deg=0.0)
         fused = fusion(views([pose[MIRROR]], sensors, conf=no_legs, t=k / 30))
         errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]))
     assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)

@@ -3,10 +3,11 @@
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
 its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
 with the way the person walks, and with the previous fused pose (which counts for much in a view that
-joins others settled on their labels, or takes over from a view gone); a cue read off inferred joints
-counts for a third. A tracker that changes its mind
-swaps the labels of the whole body from one frame to the next: where the limbs are clear enough to tell,
-that jump (or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user).
+joins others settled on their labels, or takes over from a view gone, and not at all in a view's first
+frames on its own: that pose is its own decision); a cue read off inferred joints counts for a third. A
+tracker that changes its mind swaps the labels of the whole body from one frame to the next: where the
+limbs are clear enough to tell, that jump (or its absence) is surer than any one frame's cues. The
+decision has hysteresis per (cell, user).
 
 The decision is one compiled pass over the (person, view) pairs: a few dozen scalar operations per pair,
 which as array operations on a hundred pairs would cost far more in numpy's per-call overhead than in
@@ -155,7 +156,7 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= bridge_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
-        evidence = _evidence(pos, predicted, confidence, velocity, p, v, joining)
+        evidence = _evidence(pos, predicted, confidence, velocity, p, v, joining, settled)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
         # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
@@ -179,8 +180,9 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
 
 
 @numba.njit(cache=True)
-def _evidence(pos, predicted, confidence, velocity, p, v, joining):
-    """In [-1, 1]: > 0 where view v's left and right of person p look right, < 0 where swapped."""
+def _evidence(pos, predicted, confidence, velocity, p, v, joining, settled):
+    """In [-1, 1]: > 0 where view v's left and right of person p look right, < 0 where swapped; joining,
+    settled: whether the view joins others settled on their labels, whether it has settled itself."""
     # Along the floor (x, z): where the toes point (foot less ankle) and the line across the body (left
     # less right hip and shoulder), each the mean of both sides.
     toes_x = _pair_mean(pos[0, p, v, _FEET[0]] - pos[0, p, v, _ANKLES[0]],
@@ -205,9 +207,12 @@ def _evidence(pos, predicted, confidence, velocity, p, v, joining):
     if facing_m * walk_m > 1e-9 and walk_m > _WALK_CUE_M_S:
         walk = (facing_x * walk_x + facing_z * walk_z) / (facing_m * walk_m)
     # The previous pose counts least, since it carries any earlier mistake forward, unless it comes from
-    # other views: the limbs' mean distance from it as labelled, against with left and right exchanged.
-    as_is, swapped = _mean_distances(pos, predicted, p, v)
-    previous = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
+    # other views: the limbs' mean distance from it as labelled, against with left and right exchanged. A
+    # pose that only this view's first few frames made says nothing new: it is this view's decision itself.
+    previous = math.nan
+    if settled or joining:
+        as_is, swapped = _mean_distances(pos, predicted, p, v)
+        previous = 2.0 * (swapped - as_is) / max(swapped + as_is, 1e-6)
     # Knees bend forwards, whichever labels a tracker gives the legs: how far each knee lies in front of
     # the point halfway from its hip to its ankle (thigh and shin are about as long), along the floor.
     # Elbows bend the other way, and a sensor close enough to lose the feet still sees the arms.
