@@ -278,9 +278,9 @@ def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_f
 @pytest.mark.parametrize("gap_s, predicted", [(0.4, False), (1.5, False), (0.8, True)])
 def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s, predicted):
     # A walker heading +X, watched from ahead, is gone for gap_s (0.4 s: still within the bridge, time
-    # enough to turn round), out of the merge or kept in it unseen (hidden behind someone), and comes back
-    # facing -X, watched from ahead again, labels right and feet out of view, a new user of its tracker: the
-    # old walking direction and pose would call the view mirrored.
+    # enough to turn round), out of the merge or kept in it unseen (hidden behind someone), and is found
+    # where they were lost, facing -X, watched from ahead again, labels right and feet out of view, a new
+    # user of its tracker: the old walking direction and pose would call the view mirrored.
     settings = plain(unmirror=True, filter="kalman")
     fusion = WamtFusion(settings)
     for k in range(30):
@@ -291,8 +291,24 @@ def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before
         assert (unseen.position_confidence[0] == 0.25).all()
     no_feet = np.ones(N_JOINTS)
     no_feet[[joint_index("left_foot"), joint_index("right_foot")]] = 0.0
-    back = standing(waist=(0.5, 1.0, 0.0), heading_deg=270.0)
+    back = standing(waist=(pose[WAIST, 0], 1.0, 0.0), heading_deg=270.0)
     fused = fusion(views([back], [[-3.0, 1.0, 0.0]], conf=no_feet, t=29 / 30 + gap_s, local_ids=[[2]]))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
+
+
+def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile():
+    # A walker heading +X, watched from ahead, is lost for 0.6 s and found 0.5 m back where they came from,
+    # turned round: the sensor ahead now sees their back and its tracker swaps their labels. Legs out of
+    # view, arms straight: from the first frame, only the way they went while unseen tells.
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    sensors = [[4.0, 1.0, 0.0]]
+    for k in range(30):
+        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
+        fusion(views([pose], sensors, t=k / 30))
+    no_legs = np.ones(N_JOINTS)
+    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+    back = standing(waist=(pose[WAIST, 0] - 0.5, 1.0, 0.0), heading_deg=270.0)
+    fused = fusion(views([back[MIRROR]], sensors, conf=no_legs, t=29 / 30 + 0.6, local_ids=[[2]]))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 

@@ -174,8 +174,14 @@ class WamtFusion:
         seen = (views.position_confidence > 0).any(axis=(1, 2))
         back = (dt_s > min(_TURN_MEMORY_S, s.bridge_s)) | (seen & (now - person["seen_until_s"] > s.bridge_s))
         if back.any():
-            velocity = np.where(back[:, None], 0.0, velocity)
-            followed = np.where(back, 0, followed)
+            # They most likely walk the way they went meanwhile: on past what hid them, or back from a wall they
+            # turned at; from where they were last placed to where the views see them, along the floor. (Who
+            # walked on and then turned round is taken to walk on, until the cues say otherwise.)
+            gap = _gap_velocity(person["position"][:, _WAIST], views, dt_s)
+            went = back & np.isfinite(gap).all(axis=1)
+            velocity = np.where(back[:, None], np.where(went[:, None], gap, 0.0), velocity)
+            # As if seen walking so for two merges: the filter, which starts afresh, then takes over.
+            followed = np.where(back, np.where(went, 2, 0), followed)
             predicted[:, back] = np.nan
         pos = _by_axis(views.positions)
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
@@ -317,6 +323,18 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * _ALONG_FLOOR
     velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1] * coast[:, None]
     return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
+
+
+def _gap_velocity(last_waist_m: np.ndarray, views: Views, dt_s: np.ndarray) -> np.ndarray:
+    """(P, 3) m/s along the floor from each person's last waist (P, 3) to the views' mean waist now, over
+    dt_s (P,) seconds, at most a sprinter's speed; NaN where either is unknown."""
+    held = views.position_confidence[:, :, _WAIST] > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        now_m = (np.where(held[..., None], views.positions[:, :, _WAIST], 0.0).sum(axis=1)
+                 / held.sum(axis=1)[:, None])
+        velocity = (now_m - last_waist_m) * _ALONG_FLOOR / dt_s[:, None]
+    speed = np.sqrt((velocity * velocity).sum(axis=-1, keepdims=True))
+    return np.where(speed > _MAX_SPEED_M_S, velocity * _MAX_SPEED_M_S / np.maximum(speed, 1e-9), velocity)
 
 
 def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
