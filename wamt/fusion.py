@@ -328,11 +328,8 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
 def _gap_velocity(last_waist_m: np.ndarray, views: Views, dt_s: np.ndarray) -> np.ndarray:
     """(P, 3) m/s along the floor from each person's last waist (P, 3) to the views' mean waist now, over
     dt_s (P,) seconds, at most a sprinter's speed; NaN where either is unknown."""
-    held = views.position_confidence[:, :, _WAIST] > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        now_m = (np.where(held[..., None], views.positions[:, :, _WAIST], 0.0).sum(axis=1)
-                 / held.sum(axis=1)[:, None])
-        velocity = (now_m - last_waist_m) * _ALONG_FLOOR / dt_s[:, None]
+        velocity = (views.joint_mean_m(_WAIST) - last_waist_m) * _ALONG_FLOOR / dt_s[:, None]
     speed = np.sqrt((velocity * velocity).sum(axis=-1, keepdims=True))
     return np.where(speed > _MAX_SPEED_M_S, velocity * _MAX_SPEED_M_S / np.maximum(speed, 1e-9), velocity)
 

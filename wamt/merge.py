@@ -69,6 +69,14 @@ class Views:
             noise_m=np.full(n_views, np.nan), noise_per_m2=np.full(n_views, np.nan), time=time,
         )
 
+    def joint_mean_m(self, joint: int) -> np.ndarray:
+        """(people, 3) world metres: each person's ``joint`` averaged over the views that hold it, NaN where
+        none does."""
+        held = self.position_confidence[:, :, joint] > 0
+        total = np.where(held[..., None], self.positions[:, :, joint], 0.0).sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return total / held.sum(axis=1)[:, None]
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Merged:

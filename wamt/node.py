@@ -203,7 +203,7 @@ class Node:
 
     def _merge_frames(self, frames: list[Frame], silent: tuple[str, ...], now: float, as_of: float) -> Frame:
         """Merge ``frames`` at ``now``; ``silent``: the cells whose latest frame is no longer valid; as_of: the
-        newest timestamp of the data merged."""
+        time the merge shows the world at (:meth:`_as_of`)."""
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
@@ -314,11 +314,8 @@ class Node:
         seen = cells != 0
         rows = table.rows(views.person_ids[seen])  # first: adding rows replaces the columns
         table.columns["cells"][rows] = cells[seen]
-        torso_conf = views.position_confidence[seen, :, _TORSO]
-        held = torso_conf > 0
-        torso = np.where(held[..., None], views.positions[seen, :, _TORSO], 0.0).sum(axis=1)
-        table.columns["torso_m"][rows] = torso / np.maximum(held.sum(axis=1), 1)[:, None]
-        table.columns["torso_clear"][rows] = (torso_conf >= 1.0).any(axis=1)
+        table.columns["torso_m"][rows] = views.joint_mean_m(_TORSO)[seen]
+        table.columns["torso_clear"][rows] = (views.position_confidence[seen, :, _TORSO] >= 1.0).any(axis=1)
         table.columns["at_s"][rows] = now
 
     def _covered(self, points: np.ndarray, inset: bool = False) -> np.ndarray:
