@@ -275,6 +275,23 @@ def test_a_walker_just_found_from_behind_is_told_by_the_way_they_walk_within_a_f
     assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
 
 
+def test_a_walker_found_from_behind_close_by_is_told_by_the_view_s_own_pace_before_the_filters_know_it():
+    # A Kinect v1 at 1 m finds a person walking away from it at 1.35 m/s: labels swapped, only the upper
+    # body in its view (no waist, so no fused pace), arms straight. The view's own torso, a centimetre's
+    # noise at that range, has moved well beyond its noise by the third frame.
+    sensors = [[0.0, 1.0, -1.0]]
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    upper = np.ones(N_JOINTS)
+    legs = ("hip", "knee", "ankle", "foot")
+    upper[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in legs] + [WAIST]] = 0.0
+    errors_m = []
+    for k in range(8):
+        pose = standing(waist=(0.0, 1.0, 1.35 * k / 30), heading_deg=0.0)
+        fused = fusion(views([pose[MIRROR]], sensors, conf=upper, t=k / 30))
+        errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]))
+    assert max(errors_m[2:]) < 0.05, np.round(errors_m, 2)
+
+
 @pytest.mark.parametrize("gap_s, predicted", [(0.4, False), (1.5, False), (0.8, True)])
 def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s, predicted):
     # A walker heading +X, watched from ahead, is gone for gap_s (0.4 s: still within the bridge, time

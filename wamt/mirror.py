@@ -2,9 +2,10 @@
 
 A tracker that sees a person from behind labels the left limbs right. A view is taken to be mirrored when
 its labels disagree with where the person's toes point, with the way the knees and the elbows bend,
-with the way the person walks, and with the previous fused pose (which counts for much in a view that
-joins others settled on their labels, or takes over from a view gone, and not at all in a view's first
-frames on its own: that pose is its own decision); a cue read off inferred joints counts for a third. A
+with the way the person walks (the fused pace, or where that is not known yet, the view's own), and with
+the previous fused pose (which counts for much in a view that joins others settled on their labels, or
+takes over from a view gone, and not at all in a view's first frames on its own: that pose is its own
+decision); a cue read off inferred joints counts for a third. A
 tracker that changes its mind swaps the labels of the whole body from one frame to the next: where the
 limbs are clear enough to tell, that jump (or its absence) is surer than any one frame's cues. The
 decision has hysteresis per (cell, user).
@@ -54,6 +55,10 @@ _ELBOW_BEND_M = 0.03
 _STRAIGHT_ELBOW_M = 0.01
 # Walking slower than this says nothing of where a person faces.
 _WALK_CUE_M_S = 0.4
+# A view's own pace (its torso's displacement since its first frame) counts where the fused pace does not
+# tell (someone just found: the filters start afresh) and is this many times its noise.
+_OWN_PACE_SIGMAS = 3.0
+_TORSO = joint_index("torso")
 # An inferred joint's noise variance relative to a seen one's.
 _INFERRED_VARIANCE = INFERRED_NOISE_FACTOR**2
 # How much of a view's score carries over to the next merge (while its labels are steady, and otherwise),
@@ -77,6 +82,8 @@ _FLIP_SCORE = 0.2
 _VIEW_DEFAULTS = {
     "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
     "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
+    # Where and when (the frame's time) the view first held the person's torso since it started afresh.
+    "first_torso": np.full(3, math.nan), "first_s": math.nan,
 }
 
 
@@ -107,8 +114,9 @@ class MirrorDecisions:
         people = self._people.rows(views.person_ids)
         settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
-                self.bridge_s, settled_s[people], c["score"], c["mirrored"], c["last_s"], c["merges"],
-                c["limbs"], c["limb_noise"], mirrored)
+                self.bridge_s, settled_s[people], views.view_times, _torso_noise_m(views, pos), c["score"],
+                c["mirrored"], c["last_s"], c["merges"], c["limbs"], c["limb_noise"], c["first_torso"],
+                c["first_s"], mirrored)
         settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
         return person[mirrored], view[mirrored]
 
@@ -116,6 +124,13 @@ class MirrorDecisions:
         """Drop the decisions of views last seen before ``horizon_s``."""
         self._views.keep(self._views.columns["last_s"] >= horizon_s)
         self._people.keep(self._people.columns["settled_s"] >= horizon_s)
+
+
+def _torso_noise_m(views: Views, pos: np.ndarray) -> np.ndarray:
+    """(people, views) the noise of each view's torso of each person, metres (NaN where unknown)."""
+    depth = np.sqrt(((pos[:, :, :, _TORSO] - views.sensor_positions.T[:, None, :]) ** 2).sum(axis=0))
+    noise = views.noise_m[None, :] + views.noise_per_m2[None, :] * depth**2
+    return np.where(views.position_confidence[:, :, _TORSO] >= 1.0, noise, noise * INFERRED_NOISE_FACTOR)
 
 
 @numba.njit(cache=True)
@@ -129,13 +144,13 @@ def _pair_mean(a: float, b: float) -> float:
 
 
 @Kernel
-def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, settled_s,
-            score, was_mirrored, last_s, merges, limbs, limb_noise, mirrored):
+def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, settled_s, view_times,
+            torso_noise, score, was_mirrored, last_s, merges, limbs, limb_noise, first_torso, first_s, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
     pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
-    velocity: (people, 3); settled_s: (people,) when a settled view last held each; the table columns
-    are indexed by row."""
+    velocity: (people, 3); settled_s: (people,) when a settled view last held each; view_times: (views,);
+    torso_noise: (people, views) metres; the table columns are indexed by row."""
     n = person.size
     # Who is back after a gap, and which views settled on their labels already (per person, how many).
     fresh = np.empty(n, dtype=np.bool_)
@@ -156,7 +171,8 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= bridge_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
-        evidence = _evidence(pos, predicted, confidence, velocity, p, v, joining, settled)
+        walk_x, walk_z = _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count)
+        evidence = _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
         # Clear evidence (the cues agree) moves the score at least halfway: a tracker may turn its labels
@@ -180,9 +196,34 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
 
 
 @numba.njit(cache=True)
-def _evidence(pos, predicted, confidence, velocity, p, v, joining, settled):
+def _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count):
+    """Where person p walks along the floor (x, z) m/s, as view v sees it: the fused pace where it says so,
+    else the view's own torso displacement since its first frame (table row r; restarted at count 0) where
+    that stands out of its noise, else the fused pace."""
+    x, y, z = pos[0, p, v, _TORSO], pos[1, p, v, _TORSO], pos[2, p, v, _TORSO]
+    t = view_times[v]
+    if count == 0 or math.isnan(first_torso[r, 0]):
+        first_torso[r, 0], first_torso[r, 1], first_torso[r, 2], first_s[r] = x, y, z, t
+    walk_x, walk_z = velocity[p, 0], velocity[p, 2]
+    if math.sqrt(walk_x * walk_x + walk_z * walk_z) > _WALK_CUE_M_S:
+        return walk_x, walk_z
+    elapsed = t - first_s[r]
+    if not elapsed > 1e-3:
+        return walk_x, walk_z
+    own_x, own_z = (x - first_torso[r, 0]) / elapsed, (z - first_torso[r, 2]) / elapsed
+    own = math.sqrt(own_x * own_x + own_z * own_z)
+    # Two frames' noise in the displacement, over the time between them.
+    noise = math.sqrt(2.0) * torso_noise[p, v] / elapsed
+    if own > _WALK_CUE_M_S and own > _OWN_PACE_SIGMAS * noise:
+        return own_x, own_z
+    return walk_x, walk_z
+
+
+@numba.njit(cache=True)
+def _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled):
     """In [-1, 1]: > 0 where view v's left and right of person p look right, < 0 where swapped; joining,
-    settled: whether the view joins others settled on their labels, whether it has settled itself."""
+    settled: whether the view joins others settled on their labels, whether it has settled itself; walk_x,
+    walk_z: where the person walks, m/s."""
     # Along the floor (x, z): where the toes point (foot less ankle) and the line across the body (left
     # less right hip and shoulder), each the mean of both sides.
     toes_x = _pair_mean(pos[0, p, v, _FEET[0]] - pos[0, p, v, _ANKLES[0]],
@@ -197,7 +238,6 @@ def _evidence(pos, predicted, confidence, velocity, p, v, joining, settled):
     facing_x, facing_z = -across_z, across_x
     facing_m = math.sqrt(facing_x * facing_x + facing_z * facing_z)
     toes_m = math.sqrt(toes_x * toes_x + toes_z * toes_z)
-    walk_x, walk_z = velocity[p, 0], velocity[p, 2]
     walk_m = math.sqrt(walk_x * walk_x + walk_z * walk_z)
     toes = walk = previous = knees = elbows = math.nan
     # The toes are the surest cue: a tracker swaps the labels, but the feet still point where the person
