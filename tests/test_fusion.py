@@ -313,6 +313,45 @@ def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 
+def test_a_view_that_finds_someone_kept_out_of_sight_long_enough_to_turn_does_not_take_the_old_pose_over():
+    # A walker heading +X, watched from ahead by a view settled on its labels, is kept unseen for 0.4 s (as
+    # the node keeps someone its tracker dropped close by) and turns round meanwhile. The tracker finds them
+    # again under a new id, from behind now, labels swapped, feet in view: the toes tell. The pose kept for
+    # them faces the old way, so taking it over would call the labels right.
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    sensors = [[4.0, 1.0, 0.0]]
+    for k in range(30):
+        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
+        fusion(views([pose], sensors, t=k / 30))
+    for k in range(30, 42):
+        fusion(views([pose], sensors, conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
+    back = standing(waist=(pose[WAIST, 0], 1.0, 0.0), heading_deg=270.0)
+    fused = fusion(views([back[MIRROR]], sensors, t=42 / 30, local_ids=[[2]]))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
+
+
+def test_a_view_on_its_own_goes_by_its_own_pace_not_the_pace_kept_for_someone_out_of_sight():
+    # As above, but the view finds the walker with only their upper body in view, arms straight: no toes,
+    # no knees, 1.8 m from a sensor ahead. The pace kept for them is the old one, +X; the view's own torso
+    # moves -X.
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    sensors = [[1.0, 1.0, 0.0]]
+    for k in range(30):
+        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
+        fusion(views([pose], sensors, t=k / 30))
+    for k in range(30, 42):
+        fusion(views([pose], sensors, conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
+    upper = np.ones(N_JOINTS)
+    legs = ("hip", "knee", "ankle", "foot")
+    upper[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in legs] + [WAIST]] = 0.0
+    errors_m = []
+    for k in range(42, 50):
+        back = standing(waist=(pose[WAIST, 0] - 1.2 * (k - 42) / 30, 1.0, 0.0), heading_deg=270.0)
+        fused = fusion(views([back[MIRROR]], sensors, conf=upper, t=k / 30, local_ids=[[2]]))
+        errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]))
+    assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
+
+
 def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile():
     # A walker heading +X, watched from ahead, is lost for 0.6 s and found 0.5 m back where they came from,
     # turned round: the sensor ahead now sees their back and its tracker swaps their labels. Legs out of

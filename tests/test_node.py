@@ -356,3 +356,16 @@ def test_someone_lost_with_their_torso_inferred_at_a_view_s_edge_is_kept_for_a_m
         assert all(kept[:14])
     else:
         assert all(kept[:2]) and not any(kept[4:])
+
+
+def test_someone_lost_close_to_a_sensor_whose_torso_its_view_still_holds_is_kept():
+    # A person 1 m in front of a Kinect v1, standing: its 43 degree vertical field holds their torso (0.35 m
+    # below the sensor's axis) but not the centre of their body (0.45 m below it), the mean of torso, waist,
+    # neck and hips. Its tracker drops them, as trackers do that close: they are still there.
+    n = Node("root", {"a": Transform.identity()}, RATE, merge.strategy("wamt"),
+             sensors={"a": sensor_model("kinect-v1")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
+    waist = (0.0, -0.55, 1.0)
+    for k in range(30):
+        assert n.submit(frame("a", k * PERIOD, waist, seq=k + 1), k * PERIOD).n_users == 1
+    kept = [n.submit(frame("a", k * PERIOD, seq=k + 1), k * PERIOD).n_users == 1 for k in range(30, 45)]
+    assert all(kept[:14]), kept

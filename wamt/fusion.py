@@ -126,7 +126,7 @@ class WamtFusion:
         self.settings = settings or FusionSettings()
         self._filter = make_filter(self.settings)
         self._people = KeyedTable(_PERSON_DEFAULTS)
-        self._mirror = MirrorDecisions(self.settings.bridge_s)
+        self._mirror = MirrorDecisions(self.settings.bridge_s, min(_TURN_MEMORY_S, self.settings.bridge_s))
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []

@@ -90,9 +90,11 @@ _VIEW_DEFAULTS = {
 class MirrorDecisions:
     """The decision of every (cell, user) pair, kept from merge to merge."""
 
-    def __init__(self, bridge_s: float) -> None:
+    def __init__(self, bridge_s: float, take_over_s: float) -> None:
         # A view back after more than this starts afresh: the person may have turned meanwhile.
         self.bridge_s = bridge_s
+        # A view takes a person over from a settled view gone at most this long ago (see _decide).
+        self.take_over_s = take_over_s
         self._views = KeyedTable(_VIEW_DEFAULTS)
         self._codes = CellCodes()
         # Per global person id: when a view settled on its labels last held them.
@@ -114,9 +116,9 @@ class MirrorDecisions:
         people = self._people.rows(views.person_ids)
         settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
-                self.bridge_s, settled_s[people], views.view_times, _torso_noise_m(views, pos), c["score"],
-                c["mirrored"], c["last_s"], c["merges"], c["limbs"], c["limb_noise"], c["first_torso"],
-                c["first_s"], mirrored)
+                self.bridge_s, self.take_over_s, settled_s[people], views.view_times, _torso_noise_m(views, pos),
+                c["score"], c["mirrored"], c["last_s"], c["merges"], c["limbs"], c["limb_noise"],
+                c["first_torso"], c["first_s"], mirrored)
         settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
         return person[mirrored], view[mirrored]
 
@@ -144,7 +146,8 @@ def _pair_mean(a: float, b: float) -> float:
 
 
 @Kernel
-def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, settled_s, view_times,
+def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, take_over_s, settled_s,
+            view_times,
             torso_noise, score, was_mirrored, last_s, merges, limbs, limb_noise, first_torso, first_s, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
@@ -167,11 +170,13 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         # A view that takes a person over from a settled view gone (a tracker that lost them and found
         # them again under a new id) has the fused pose of that view to go by: at its first merge it trusts
         # that pose as a view joining settled views does, and it settles at once. A pose no settled view
-        # stood behind lately is no better than the view's own cues.
-        taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= bridge_s
+        # stood behind lately (take_over_s: time enough to turn round, while the pose kept faces the old way)
+        # is no better than the view's own cues.
+        taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= take_over_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
-        walk_x, walk_z = _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count)
+        walk_x, walk_z = _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count,
+                               not settled and not joining)
         evidence = _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
@@ -196,16 +201,18 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
 
 
 @numba.njit(cache=True)
-def _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count):
+def _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count, alone):
     """Where person p walks along the floor (x, z) m/s, as view v sees it: the fused pace where it says so,
     else the view's own torso displacement since its first frame (table row r; restarted at count 0) where
-    that stands out of its noise, else the fused pace."""
+    that stands out of its noise, else the fused pace. A view ``alone`` (in its first frames, joining no
+    settled view) goes by its own pace first: the fused pace of someone kept while out of sight is the one
+    they had before (walking on into the wall they turned round at)."""
     x, y, z = pos[0, p, v, _TORSO], pos[1, p, v, _TORSO], pos[2, p, v, _TORSO]
     t = view_times[v]
     if count == 0 or math.isnan(first_torso[r, 0]):
         first_torso[r, 0], first_torso[r, 1], first_torso[r, 2], first_s[r] = x, y, z, t
     walk_x, walk_z = velocity[p, 0], velocity[p, 2]
-    if math.sqrt(walk_x * walk_x + walk_z * walk_z) > _WALK_CUE_M_S:
+    if math.sqrt(walk_x * walk_x + walk_z * walk_z) > _WALK_CUE_M_S and not alone:
         return walk_x, walk_z
     elapsed = t - first_s[r]
     if not elapsed > 1e-3:

@@ -238,15 +238,17 @@ class Node:
         latest frame is no longer valid."""
         # A tracker drops people for a moment now and then (at the edge of its view, handing over), and a
         # link stalls (a lost packet costs TCP a retransmission): people not seen but predicted inside a
-        # sensor's view, or hidden behind someone's body, or last seen by a cell that has gone silent, stay in
-        # the merge, and a strategy that can predict them (wamt bridges short gaps) keeps them in the output.
+        # sensor's view (at the height of their torso), or hidden behind someone's body, or last seen by a
+        # cell that has gone silent, stay in the merge, and a strategy that can predict them (wamt bridges
+        # short gaps) keeps them in the output.
         # Whoever walked out of every view goes, and does not come back by being predicted into a view that
         # shows nobody there: they are not there (they turned, or stopped). So, after a tracker's moment, does
         # someone whose torso the trackers last inferred at a view's edge, not hidden: they were walking out
         # of it, and a prediction inside it is the inward drift of a half-seen body's centre.
         if answer.unseen.size == 0:  # mostly: everyone is in view
             return answer.unseen
-        covered = self._covered(answer.unseen_centres) & _members(answer.unseen, self._pairs[0])
+        covered = self._covered(self._at_torso_height(answer.unseen, answer.unseen_centres))
+        covered &= _members(answer.unseen, self._pairs[0])
         if covered.any():
             covered[covered] = ~self._left_at_an_edge(answer.unseen[covered], now)
         return answer.unseen[covered | answer.hidden | self._silenced(answer.unseen, silent)]
@@ -290,6 +292,16 @@ class Node:
             return known
         last = np.where(known, self._last_seen_by.columns["cells"][np.maximum(rows, 0)], 0)
         return (last & silent_bits) != 0
+
+    def _at_torso_height(self, people: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """(k, 3) the predicted body centres (k, 3) of ``people`` (ids) raised or lowered to their torso's
+        height when last seen. Close to a sensor, its view holds the torso of someone standing there but not
+        the centre of their body (the mean of torso, waist, neck and hips): that is below the view."""
+        rows = self._last_seen_by.find(people)
+        height = np.where(rows >= 0, self._last_seen_by.columns["torso_m"][np.maximum(rows, 0), 1], np.nan)
+        raised = centres.copy()
+        raised[:, 1] = np.where(np.isfinite(height), height, centres[:, 1])
+        return raised
 
     def _left_at_an_edge(self, people: np.ndarray, now: float) -> np.ndarray:
         """(k,) whether the views last saw each of ``people`` (ids), more than _EDGE_DROPOUT_S before ``now``,
