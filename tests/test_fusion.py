@@ -281,9 +281,7 @@ def test_a_walker_found_from_behind_close_by_is_told_by_the_view_s_own_pace_befo
     # noise at that range, has moved well beyond its noise by the third frame.
     sensors = [[0.0, 1.0, -1.0]]
     fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
-    upper = np.ones(N_JOINTS)
-    legs = ("hip", "knee", "ankle", "foot")
-    upper[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in legs] + [WAIST]] = 0.0
+    upper = upper_body_only()
     errors_m = []
     for k in range(8):
         pose = standing(waist=(0.0, 1.0, 1.35 * k / 30), heading_deg=0.0)
@@ -313,18 +311,33 @@ def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 
-def test_a_view_that_finds_someone_kept_out_of_sight_long_enough_to_turn_does_not_take_the_old_pose_over():
-    # A walker heading +X, watched from ahead by a view settled on its labels, is kept unseen for 0.4 s (as
-    # the node keeps someone its tracker dropped close by) and turns round meanwhile. The tracker finds them
-    # again under a new id, from behind now, labels swapped, feet in view: the toes tell. The pose kept for
-    # them faces the old way, so taking it over would call the labels right.
+def upper_body_only() -> np.ndarray:
+    """(joints,) confidence of a view too close to hold more than the upper body: no waist, hips or legs."""
+    upper = np.ones(N_JOINTS)
+    legs = ("hip", "knee", "ankle", "foot")
+    upper[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in legs] + [WAIST]] = 0.0
+    return upper
+
+
+def walked_then_kept_unseen(sensors: list[list[float]]) -> tuple[WamtFusion, np.ndarray]:
+    """A mirror-aware fusion after a walker heading +X was seen for a second by a view settled on its labels
+    and then kept unseen for 0.4 s (no view holds them), and their last pose seen."""
     fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
-    sensors = [[4.0, 1.0, 0.0]]
     for k in range(30):
         pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
         fusion(views([pose], sensors, t=k / 30))
     for k in range(30, 42):
         fusion(views([pose], sensors, conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
+    return fusion, pose
+
+
+def test_a_view_that_finds_someone_kept_out_of_sight_long_enough_to_turn_does_not_take_the_old_pose_over():
+    # A walker heading +X, watched from ahead by a view settled on its labels, is kept unseen for 0.4 s (as
+    # the node keeps someone its tracker dropped close by) and turns round meanwhile. The tracker finds them
+    # again under a new id, from behind now, labels swapped, feet in view: the toes tell. The pose kept for
+    # them faces the old way, so taking it over would call the labels right.
+    sensors = [[4.0, 1.0, 0.0]]
+    fusion, pose = walked_then_kept_unseen(sensors)
     back = standing(waist=(pose[WAIST, 0], 1.0, 0.0), heading_deg=270.0)
     fused = fusion(views([back[MIRROR]], sensors, t=42 / 30, local_ids=[[2]]))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
@@ -334,16 +347,9 @@ def test_a_view_on_its_own_goes_by_its_own_pace_not_the_pace_kept_for_someone_ou
     # As above, but the view finds the walker with only their upper body in view, arms straight: no toes,
     # no knees, 1.8 m from a sensor ahead. The pace kept for them is the old one, +X; the view's own torso
     # moves -X.
-    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
     sensors = [[1.0, 1.0, 0.0]]
-    for k in range(30):
-        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
-        fusion(views([pose], sensors, t=k / 30))
-    for k in range(30, 42):
-        fusion(views([pose], sensors, conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
-    upper = np.ones(N_JOINTS)
-    legs = ("hip", "knee", "ankle", "foot")
-    upper[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in legs] + [WAIST]] = 0.0
+    fusion, pose = walked_then_kept_unseen(sensors)
+    upper = upper_body_only()
     errors_m = []
     for k in range(42, 50):
         back = standing(waist=(pose[WAIST, 0] - 1.2 * (k - 42) / 30, 1.0, 0.0), heading_deg=270.0)
