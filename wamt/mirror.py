@@ -5,10 +5,9 @@ its labels disagree with where the person's toes point, with the way the knees a
 with the way the person walks (the fused pace, or where that is not known yet, the view's own), and with
 the previous fused pose (which counts for much in a view that joins others settled on their labels, or
 takes over from a view gone, and not at all in a view's first frames on its own: that pose is its own
-decision); a cue read off inferred joints counts for a third. A
-tracker that changes its mind swaps the labels of the whole body from one frame to the next: where the
-limbs are clear enough to tell, that jump (or its absence) is surer than any one frame's cues. The
-decision has hysteresis per (cell, user).
+decision); a cue read off inferred joints counts for a third. A tracker that changes its mind swaps the
+labels of the whole body from one frame to the next: where the limbs are clear enough to tell, that jump
+(or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user).
 
 The decision is one compiled pass over the (person, view) pairs: a few dozen scalar operations per pair,
 which as array operations on a hundred pairs would cost far more in numpy's per-call overhead than in
@@ -147,8 +146,8 @@ def _pair_mean(a: float, b: float) -> float:
 
 @Kernel
 def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, take_over_s, settled_s,
-            view_times,
-            torso_noise, score, was_mirrored, last_s, merges, limbs, limb_noise, first_torso, first_s, mirrored):
+            view_times, torso_noise, score, was_mirrored, last_s, merges, limbs, limb_noise, first_torso,
+            first_s, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
     pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
