@@ -115,9 +115,9 @@ class MirrorDecisions:
         people = self._people.rows(views.person_ids)
         settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
-                self.bridge_s, self.take_over_s, settled_s[people], views.view_times, _torso_noise_m(views, pos),
-                c["score"], c["mirrored"], c["last_s"], c["merges"], c["limbs"], c["limb_noise"],
-                c["first_torso"], c["first_s"], mirrored)
+                self.bridge_s, self.take_over_s, settled_s[people], views.view_times, views.sensor_positions,
+                views.noise_m, views.noise_per_m2, c["score"], c["mirrored"], c["last_s"], c["merges"],
+                c["limbs"], c["limb_noise"], c["first_torso"], c["first_s"], mirrored)
         settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
         return person[mirrored], view[mirrored]
 
@@ -125,13 +125,6 @@ class MirrorDecisions:
         """Drop the decisions of views last seen before ``horizon_s``."""
         self._views.keep(self._views.columns["last_s"] >= horizon_s)
         self._people.keep(self._people.columns["settled_s"] >= horizon_s)
-
-
-def _torso_noise_m(views: Views, pos: np.ndarray) -> np.ndarray:
-    """(people, views) the noise of each view's torso of each person, metres (NaN where unknown)."""
-    depth = np.sqrt(((pos[:, :, :, _TORSO] - views.sensor_positions.T[:, None, :]) ** 2).sum(axis=0))
-    noise = views.noise_m[None, :] + views.noise_per_m2[None, :] * depth**2
-    return np.where(views.position_confidence[:, :, _TORSO] >= 1.0, noise, noise * INFERRED_NOISE_FACTOR)
 
 
 @numba.njit(cache=True)
@@ -146,13 +139,14 @@ def _pair_mean(a: float, b: float) -> float:
 
 @Kernel
 def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, take_over_s, settled_s,
-            view_times, torso_noise, score, was_mirrored, last_s, merges, limbs, limb_noise, first_torso,
-            first_s, mirrored):
+            view_times, sensor_positions, noise_m, noise_per_m2, score, was_mirrored, last_s, merges, limbs,
+            limb_noise, first_torso, first_s, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
     pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
     velocity: (people, 3); settled_s: (people,) when a settled view last held each; view_times: (views,);
-    torso_noise: (people, views) metres; the table columns are indexed by row."""
+    sensor_positions (views, 3), noise_m, noise_per_m2 (views,): each view's sensor and its noise model
+    (:class:`wamt.merge.Views`); the table columns are indexed by row."""
     n = person.size
     # Who is back after a gap, and which views settled on their labels already (per person, how many).
     fresh = np.empty(n, dtype=np.bool_)
@@ -174,8 +168,8 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= take_over_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
-        walk_x, walk_z = _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count,
-                               not settled and not joining)
+        walk_x, walk_z = _pace(pos, confidence, velocity, view_times, sensor_positions, noise_m, noise_per_m2,
+                               first_torso, first_s, p, v, r, count, not settled and not joining)
         evidence = _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled)
         jumped, steady = _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh[k])
         memory = _STEADY_MEMORY if steady and settled else _SCORE_MEMORY
@@ -200,7 +194,8 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
 
 
 @numba.njit(cache=True)
-def _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r, count, alone):
+def _pace(pos, confidence, velocity, view_times, sensor_positions, noise_m, noise_per_m2, first_torso, first_s,
+          p, v, r, count, alone):
     """Where person p walks along the floor (x, z) m/s, as view v sees it: the fused pace where it says so,
     else the view's own torso displacement since its first frame (table row r; restarted at count 0) where
     that stands out of its noise, else the fused pace. A view ``alone`` (in its first frames, joining no
@@ -218,8 +213,13 @@ def _pace(pos, velocity, view_times, torso_noise, first_torso, first_s, p, v, r,
         return walk_x, walk_z
     own_x, own_z = (x - first_torso[r, 0]) / elapsed, (z - first_torso[r, 2]) / elapsed
     own = math.sqrt(own_x * own_x + own_z * own_z)
-    # Two frames' noise in the displacement, over the time between them.
-    noise = math.sqrt(2.0) * torso_noise[p, v] / elapsed
+    # Two frames' noise in the displacement (the sensor's at the torso's depth), over the time between them.
+    dx, dy, dz = x - sensor_positions[v, 0], y - sensor_positions[v, 1], z - sensor_positions[v, 2]
+    depth = math.sqrt(dx * dx + dy * dy + dz * dz)
+    torso_noise = noise_m[v] + noise_per_m2[v] * (depth * depth)
+    if confidence[p, v, _TORSO] < 1.0:
+        torso_noise *= INFERRED_NOISE_FACTOR
+    noise = math.sqrt(2.0) * torso_noise / elapsed
     if own > _WALK_CUE_M_S and own > _OWN_PACE_SIGMAS * noise:
         return own_x, own_z
     return walk_x, walk_z
