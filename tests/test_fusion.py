@@ -290,6 +290,24 @@ def test_a_walker_found_from_behind_close_by_is_told_by_the_view_s_own_pace_befo
     assert max(errors_m[2:]) < 0.05, np.round(errors_m, 2)
 
 
+def test_a_view_side_on_to_a_walker_holding_only_the_near_side_is_told_by_that_side():
+    # A tracker side-on to someone walking away from it (+Z), labels swapped, holds the hip, shoulder and
+    # arm of the side facing it only, as labelled: the line across the body is what that side shows of it,
+    # from the waist and the neck, and the walking direction and the toes tell the rest.
+    sensors = [[-1.5, 1.0, 1.0]]
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    near_side = np.ones(N_JOINTS)
+    near_side[[joint_index(f"left_{j}") for j in ("hip", "shoulder", "collar", "elbow", "wrist", "hand",
+                                                  "fingertip")]] = 0.0
+    errors_m = []
+    for k in range(8):
+        pose = standing(waist=(0.0, 1.0, 1.0 + 1.35 * k / 30), heading_deg=0.0)
+        fused = fusion(views([pose[MIRROR]], sensors, conf=near_side, t=k / 30))
+        # The hand the view holds is the left one.
+        errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]))
+    assert max(errors_m[2:]) < 0.05, np.round(errors_m, 2)
+
+
 @pytest.mark.parametrize("gap_s, predicted", [(0.4, False), (1.5, False), (0.8, True)])
 def test_someone_back_after_a_gap_is_judged_afresh_not_by_how_they_walked_before(gap_s, predicted):
     # A walker heading +X, watched from ahead, is gone for gap_s (0.4 s: still within the bridge, time
@@ -456,6 +474,19 @@ def test_the_filters_treat_each_person_on_their_own(name):
             np.testing.assert_allclose(together.position[p], alone[p].position[0], equal_nan=True)
             assert (bridged[p] == alone_bridged[0]).all()
     assert np.isfinite(together.position).all()
+
+
+def test_the_filter_takes_the_labels_the_views_give_when_they_change():
+    # Someone stands, feet 18 cm apart, seen with their labels the right way round; then the views (no
+    # mirror decision here) give them the other way. The tracks change sides with them: a filter smoothing
+    # from one labelling to the other would show each foot halfway across for a frame or two.
+    truth = standing()
+    fusion = WamtFusion(plain(filter="kalman"))
+    for k in range(30):
+        fusion(views([truth], [[0, 1, 0]], t=k / 30))
+    fused = fusion(views([truth[MIRROR]], [[0, 1, 0]], t=30 / 30))
+    foot = joint_index("left_foot")
+    assert np.linalg.norm(fused.positions[0, foot] - truth[MIRROR][foot]) < 0.005
 
 
 def test_the_filter_bridges_short_gaps_only():

@@ -13,7 +13,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 4. *reject_outliers*: a view further from the predicted pose than a few of its standard deviations is
    left out, unless every view is.
 5. *filter*: a constant-velocity Kalman filter per joint (or a One Euro filter), which also bridges short
-   gaps with its prediction, reported with a low confidence. A person no view holds at all moves on as
+   gaps with its prediction, reported with a low confidence. Where the views' labels change, left and right
+   of the filter's tracks are exchanged with them. A person no view holds at all moves on as
    one body with the waist, the limbs relaxing towards a stance symmetric about the body's midplane.
 6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
    pose's bones to those lengths.
@@ -56,6 +57,11 @@ _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
 _MAX_SPEED_M_S = 4.0
+_LIMBS = np.flatnonzero(MIRROR != np.arange(N_JOINTS))
+# Measured limbs whose squared distances from the prediction sum to less than this share of theirs with left
+# and right exchanged (over at least so many joints) were labelled the other way last time.
+_RELABEL_RATIO = 0.5
+_RELABEL_MIN_JOINTS = 6
 # A frame the filter has had before adds nothing new, and counting it again as a measurement makes the
 # estimate hop whenever the set of views changes within a few milliseconds. Where only such frames hold
 # a joint, the filter takes them as a hundred times less sure (ten times the noise): the joint stays
@@ -215,7 +221,8 @@ class WamtFusion:
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
                                  fused_var)
-        tracks, bridged = self._filter.update(tracks, measured, fused_var, dt_s, bridge_s)
+        tracks, bridged = self._filter.update(_relabelled(tracks, measured, dt_s), measured, fused_var, dt_s,
+                                              bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, seen_from, seen_until, now)
         if s.skeleton_profile:
@@ -323,6 +330,27 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     coast = np.exp(-np.maximum(dt_s[unseen], 0.0) / _COAST_S)[:, None] * _ALONG_FLOOR
     velocity[unseen] = velocity[unseen, _WAIST:_WAIST + 1] * coast[:, None]
     return Tracks(position, velocity, tracks.unseen_s, tracks.covariance)
+
+
+def _relabelled(tracks: Tracks, measured: np.ndarray, dt_s: np.ndarray) -> Tracks:
+    """The tracks with left and right exchanged for the people whose measured limbs (P, J, 3) lie far
+    nearer the prediction so: the views' labels changed (a mirror decision flipped, or a view took over from
+    one that labelled them the other way), and a filter smoothing from the old labels to the new would show
+    the limbs swapped for a frame or two more, crossing through the body."""
+    expected = tracks.predict(dt_s)[:, _LIMBS]
+    as_is = np.square(measured[:, _LIMBS] - expected).sum(axis=-1)
+    swapped = np.square(measured[:, MIRROR[_LIMBS]] - expected).sum(axis=-1)
+    known = np.isfinite(as_is) & np.isfinite(swapped)
+    exchange = (known.sum(axis=1) >= _RELABEL_MIN_JOINTS) & (
+        np.where(known, swapped, 0.0).sum(axis=1) < _RELABEL_RATIO * np.where(known, as_is, 0.0).sum(axis=1))
+    if not exchange.any():
+        return tracks
+    parts = []
+    for state in (tracks.position, tracks.velocity, tracks.unseen_s, tracks.covariance):
+        state = state.copy()
+        state[exchange] = state[exchange][:, MIRROR]
+        parts.append(state)
+    return Tracks(*parts)
 
 
 def _gap_velocity(last_waist_m: np.ndarray, views: Views, dt_s: np.ndarray) -> np.ndarray:

@@ -58,6 +58,8 @@ _WALK_CUE_M_S = 0.4
 # tell (someone just found: the filters start afresh) and is this many times its noise.
 _OWN_PACE_SIGMAS = 3.0
 _TORSO = joint_index("torso")
+_WAIST = joint_index("waist")
+_NECK = joint_index("neck")
 # An inferred joint's noise variance relative to a seen one's.
 _INFERRED_VARIANCE = INFERRED_NOISE_FACTOR**2
 # How much of a view's score carries over to the next merge (while its labels are steady, and otherwise),
@@ -231,15 +233,13 @@ def _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled
     settled: whether the view joins others settled on their labels, whether it has settled itself; walk_x,
     walk_z: where the person walks, m/s."""
     # Along the floor (x, z): where the toes point (foot less ankle) and the line across the body (left
-    # less right hip and shoulder), each the mean of both sides.
+    # less right hip and shoulder, or what a side-on view holds of them), each the mean of both.
     toes_x = _pair_mean(pos[0, p, v, _FEET[0]] - pos[0, p, v, _ANKLES[0]],
                         pos[0, p, v, _FEET[1]] - pos[0, p, v, _ANKLES[1]])
     toes_z = _pair_mean(pos[2, p, v, _FEET[0]] - pos[2, p, v, _ANKLES[0]],
                         pos[2, p, v, _FEET[1]] - pos[2, p, v, _ANKLES[1]])
-    across_x = _pair_mean(pos[0, p, v, _HIPS[0]] - pos[0, p, v, _HIPS[1]],
-                          pos[0, p, v, _SHOULDERS[0]] - pos[0, p, v, _SHOULDERS[1]])
-    across_z = _pair_mean(pos[2, p, v, _HIPS[0]] - pos[2, p, v, _HIPS[1]],
-                          pos[2, p, v, _SHOULDERS[0]] - pos[2, p, v, _SHOULDERS[1]])
+    across_x = _pair_mean(_across(pos, 0, p, v, _HIPS, _WAIST), _across(pos, 0, p, v, _SHOULDERS, _NECK))
+    across_z = _pair_mean(_across(pos, 2, p, v, _HIPS, _WAIST), _across(pos, 2, p, v, _SHOULDERS, _NECK))
     # (x, z) -> (-z, x): from the line across the body to where it faces.
     facing_x, facing_z = -across_z, across_x
     facing_m = math.sqrt(facing_x * facing_x + facing_z * facing_z)
@@ -286,6 +286,19 @@ def _evidence(pos, predicted, confidence, walk_x, walk_z, p, v, joining, settled
             weights += cue_weights[i]
     # Where no cue is known, nothing weighs and the evidence is 0.
     return total / max(weights, 1e-9)
+
+
+@numba.njit(cache=True)
+def _across(pos, axis, p, v, pair, middle):
+    """Along ``axis``, left less right of a pair of joints (hips, shoulders) of person p in view v; where one
+    is unknown (a view side-on to the body holds the near side only), twice the other's offset from the joint
+    between them (waist, neck); NaN where neither is known."""
+    left, right, mid = pos[axis, p, v, pair[0]], pos[axis, p, v, pair[1]], pos[axis, p, v, middle]
+    if not math.isnan(left) and not math.isnan(right):
+        return left - right
+    if not math.isnan(left):
+        return 2.0 * (left - mid)
+    return 2.0 * (mid - right)
 
 
 @numba.njit(cache=True)
