@@ -337,12 +337,8 @@ def _relabelled(tracks: Tracks, measured: np.ndarray, dt_s: np.ndarray) -> Track
     nearer the prediction so: the views' labels changed (a mirror decision flipped, or a view took over from
     one that labelled them the other way), and a filter smoothing from the old labels to the new would show
     the limbs swapped for a frame or two more, crossing through the body."""
-    expected = tracks.predict(dt_s)[:, _LIMBS]
-    as_is = np.square(measured[:, _LIMBS] - expected).sum(axis=-1)
-    swapped = np.square(measured[:, MIRROR[_LIMBS]] - expected).sum(axis=-1)
-    known = np.isfinite(as_is) & np.isfinite(swapped)
-    exchange = (known.sum(axis=1) >= _RELABEL_MIN_JOINTS) & (
-        np.where(known, swapped, 0.0).sum(axis=1) < _RELABEL_RATIO * np.where(known, as_is, 0.0).sum(axis=1))
+    exchange = np.empty(dt_s.shape, dtype=np.bool_)
+    _relabel(tracks.position, tracks.velocity, measured, np.maximum(dt_s, 0.0), exchange)
     if not exchange.any():
         return tracks
     parts = []
@@ -351,6 +347,27 @@ def _relabelled(tracks: Tracks, measured: np.ndarray, dt_s: np.ndarray) -> Track
         state[exchange] = state[exchange][:, MIRROR]
         parts.append(state)
     return Tracks(*parts)
+
+
+@Kernel
+def _relabel(position, velocity, measured, dt, exchange):
+    """:func:`_relabelled`'s choice into exchange (P,), a person at a time: a dozen array calls on a few
+    people would cost more than the arithmetic."""
+    for p in range(exchange.size):
+        as_is = swapped = 0.0
+        known = 0
+        for joint in _LIMBS:
+            other = MIRROR[joint]
+            a = b = 0.0
+            for axis in range(3):
+                expected = position[p, joint, axis] + velocity[p, joint, axis] * dt[p]
+                a += (measured[p, joint, axis] - expected) ** 2
+                b += (measured[p, other, axis] - expected) ** 2
+            if math.isfinite(a) and math.isfinite(b):
+                as_is += a
+                swapped += b
+                known += 1
+        exchange[p] = known >= _RELABEL_MIN_JOINTS and swapped < _RELABEL_RATIO * as_is
 
 
 def _gap_velocity(last_waist_m: np.ndarray, views: Views, dt_s: np.ndarray) -> np.ndarray:
