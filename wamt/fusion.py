@@ -38,7 +38,7 @@ import numpy as np
 from . import quaternion
 from .compiled import Kernel
 from .joint_fusion import fuse_joints
-from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
+from .joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, SIDED, joint_index
 from .kinematics import depths
 from .merge import Merged, Views
 from .mirror import MirrorDecisions
@@ -57,7 +57,6 @@ _WAIST = joint_index("waist")
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
 _MAX_SPEED_M_S = 4.0
-_LIMBS = np.flatnonzero(MIRROR != np.arange(N_JOINTS))
 # Measured limbs whose squared distances from the prediction sum to less than this share of theirs with left
 # and right exchanged (over at least so many joints) were labelled the other way last time.
 _RELABEL_RATIO = 0.5
@@ -356,7 +355,7 @@ def _relabel(position, velocity, measured, dt, exchange):
     for p in range(exchange.size):
         as_is = swapped = 0.0
         known = 0
-        for joint in _LIMBS:
+        for joint in SIDED:
             other = MIRROR[joint]
             a = b = 0.0
             for axis in range(3):

@@ -14,6 +14,7 @@ __all__ = [
     "N_JOINTS",
     "PARENTS",
     "MIRROR",
+    "SIDED",
     "ROOT",
     "joint_index",
     "REST_OFFSETS_M",
@@ -84,6 +85,9 @@ def _mirror_name(name: str) -> str:
 
 #: (joints,) int: index of the joint on the other side of the body (itself on the midline).
 MIRROR: np.ndarray = np.array([_INDEX[_mirror_name(n)] for n in JOINT_NAMES], dtype=np.intp)
+#: (20,) int: the joints off the midline (collars, arms and legs of both sides), whose labels a mirrored
+#: view swaps.
+SIDED: np.ndarray = np.flatnonzero(MIRROR != np.arange(len(JOINT_NAMES)))
 
 # Offsets of each joint from its parent in the rest pose, metres, for a person 1.75 m tall
 # (proportions after Winter's anthropometric segment table). Left side +X.
@@ -117,6 +121,7 @@ REST_OFFSETS_M: np.ndarray = np.array([_rest_offset(n) for n in JOINT_NAMES], dt
 REST_OFFSETS_M.setflags(write=False)
 PARENTS.setflags(write=False)
 MIRROR.setflags(write=False)
+SIDED.setflags(write=False)
 
 
 def joint_index(name: str) -> int:

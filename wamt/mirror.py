@@ -23,13 +23,13 @@ import numpy as np
 
 from .compiled import Kernel
 from .joint_fusion import INFERRED_NOISE_FACTOR
-from .joints import MIRROR, joint_index
+from .joints import MIRROR, SIDED, joint_index
 from .merge import Views
 from .table import CellCodes, KeyedTable, pair_keys
 
 __all__ = ["MirrorDecisions"]
 
-_LIMBS = np.array([i for i, m in enumerate(MIRROR) if m != i])
+_LIMBS = SIDED
 _LIMBS_SWAPPED = np.asarray(MIRROR)[_LIMBS]
 _HIPS = np.array([joint_index(n) for n in ("left_hip", "right_hip")])
 _SHOULDERS = np.array([joint_index(n) for n in ("left_shoulder", "right_shoulder")])
