@@ -131,7 +131,9 @@ class WamtFusion:
         self.settings = settings or FusionSettings()
         self._filter = make_filter(self.settings)
         self._people = KeyedTable(_PERSON_DEFAULTS)
-        self._mirror = MirrorDecisions(self.settings.bridge_s, min(_TURN_MEMORY_S, self.settings.bridge_s))
+        # Someone out of the merge for longer than this may have turned round meanwhile.
+        self._turn_memory_s = min(_TURN_MEMORY_S, self.settings.bridge_s)
+        self._mirror = MirrorDecisions(self.settings.bridge_s, self._turn_memory_s)
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
@@ -177,7 +179,7 @@ class WamtFusion:
         # misplace their views and mislead the mirror decision.
         velocity, followed = person["velocity_m_s"], person["followed"]
         seen = (views.position_confidence > 0).any(axis=(1, 2))
-        back = (dt_s > min(_TURN_MEMORY_S, s.bridge_s)) | (seen & (now - person["seen_until_s"] > s.bridge_s))
+        back = (dt_s > self._turn_memory_s) | (seen & (now - person["seen_until_s"] > s.bridge_s))
         if back.any():
             # They most likely walk the way they went meanwhile: on past what hid them, or back from a wall they
             # turned at; from where they were last placed to where the views see them, along the floor. (Who

@@ -29,8 +29,7 @@ from .table import CellCodes, KeyedTable, pair_keys
 
 __all__ = ["MirrorDecisions"]
 
-_LIMBS = SIDED
-_LIMBS_SWAPPED = np.asarray(MIRROR)[_LIMBS]
+_SIDED_SWAPPED = MIRROR[SIDED]
 _HIPS = np.array([joint_index(n) for n in ("left_hip", "right_hip")])
 _SHOULDERS = np.array([joint_index(n) for n in ("left_shoulder", "right_shoulder")])
 _ANKLES = np.array([joint_index(n) for n in ("left_ankle", "right_ankle")])
@@ -82,7 +81,7 @@ _FLIP_SCORE = 0.2
 # them last time, (axes, limbs) world metres, with their noise variance relative to a seen joint's.
 _VIEW_DEFAULTS = {
     "score": 0.0, "mirrored": False, "last_s": -math.inf, "merges": 0,
-    "limbs": np.full((3, _LIMBS.size), math.nan), "limb_noise": np.ones(_LIMBS.size),
+    "limbs": np.full((3, SIDED.size), math.nan), "limb_noise": np.ones(SIDED.size),
     # Where and when (the frame's time) the view first held the person's torso since it started afresh.
     "first_torso": np.full(3, math.nan), "first_s": math.nan,
 }
@@ -187,8 +186,8 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
             decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
         score[r], was_mirrored[r], last_s[r] = new_score, decided, now
         merges[r] = _SETTLE_MERGES if taking_over else count + 1
-        for i in range(_LIMBS.size):
-            joint = _LIMBS[i]
+        for i in range(SIDED.size):
+            joint = SIDED[i]
             for axis in range(3):
                 limbs[r, axis, i] = pos[axis, p, v, joint]
             limb_noise[r, i] = _relative_variance(confidence, p, v, joint)
@@ -325,14 +324,14 @@ def _mean_distances(pos, predicted, p, v):
     left and right exchanged; NaN where none is known."""
     as_is = swapped = 0.0
     n_as_is = n_swapped = 0
-    for i in range(_LIMBS.size):
-        expected = _LIMBS[i]
-        d = _distance(pos, p, v, _LIMBS[i], predicted[0, p, expected], predicted[1, p, expected],
+    for i in range(SIDED.size):
+        expected = SIDED[i]
+        d = _distance(pos, p, v, SIDED[i], predicted[0, p, expected], predicted[1, p, expected],
                       predicted[2, p, expected])
         if not math.isnan(d):
             as_is += d
             n_as_is += 1
-        d = _distance(pos, p, v, _LIMBS_SWAPPED[i], predicted[0, p, expected], predicted[1, p, expected],
+        d = _distance(pos, p, v, _SIDED_SWAPPED[i], predicted[0, p, expected], predicted[1, p, expected],
                       predicted[2, p, expected])
         if not math.isnan(d):
             swapped += d
@@ -350,8 +349,8 @@ def _continuity(pos, confidence, limbs, limb_noise, p, v, r, fresh):
         return False, False
     as_is = swapped = 0.0
     count = 0
-    for i in range(_LIMBS.size):
-        labelled, exchanged = _LIMBS[i], _LIMBS_SWAPPED[i]
+    for i in range(SIDED.size):
+        labelled, exchanged = SIDED[i], _SIDED_SWAPPED[i]
         x, y, z = limbs[r, 0, i], limbs[r, 1, i], limbs[r, 2, i]
         d_as_is = _squared_distance(pos, p, v, labelled, x, y, z)
         d_swapped = _squared_distance(pos, p, v, exchanged, x, y, z)
