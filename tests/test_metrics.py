@@ -176,6 +176,15 @@ def test_id_change_is_one_switch_and_gaps_are_not():
     assert result["id_switches"] == 1.0
 
 
+def test_an_id_another_person_had_before_is_a_swap_and_a_fresh_id_is_not():
+    """Two people lost together come back with each other's ids; later the first gets a fresh one."""
+    truth = _walking_truth_m(6, n_people=2)
+    ids = np.array([[4, 7], [4, 7], [-1, -1], [7, 4], [7, 4], [9, 4]])
+    confidence = np.where(ids[:, :, None] >= 0, 1.0, 0.0) * np.ones(truth.shape[:3])
+    result = score(_trace(truth.copy(), truth, output_ids=ids, confidence=confidence))
+    assert (result["id_switches"], result["id_swaps"]) == (3.0, 2.0)
+
+
 def test_alternating_error_has_the_known_second_derivative():
     truth = _walking_truth_m(12)
     sign = np.where(np.arange(12) % 2 == 0, 1.0, -1.0)

@@ -72,6 +72,7 @@ _COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("lr_swap_rate", "L/R swaps", "{:.5f}"),
     ("bone_length_cv", "bone CV", "{:.3f}"),
     ("id_switches", "ID switches", "{:.0f}"),
+    ("id_swaps", "ID swaps", "{:.0f}"),
     ("latency_ms_p50", "latency p50 ms", "{:.1f}"),
     ("latency_ms_p99", "latency p99 ms", "{:.1f}"),
 )
@@ -240,10 +241,24 @@ def bone_length_cv(trace: EvalTrace) -> float:
 
 def id_switches(trace: EvalTrace) -> int:
     """Changes of the output id matched to each true person between consecutive valid ids, summed."""
+    return int(_switches(trace.output_ids)[0].size)
+
+
+def id_swaps(trace: EvalTrace) -> int:
+    """Switches to an id that was matched to another true person before: an identity passed from one person
+    to another, which an application shows as one person becoming someone else."""
     ids = np.asarray(trace.output_ids)
+    frames, people = _switches(ids)
+    return sum(bool(np.any(np.delete(ids[:f], p, axis=1) == ids[f, p])) for f, p in zip(frames, people))
+
+
+def _switches(output_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frames and true people (k,) where the output id matched to the person differs from the one
+    matched to them last (gaps with no id do not count)."""
+    ids = np.asarray(output_ids)
     n_frames = ids.shape[0]
     if n_frames < 2:
-        return 0
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
     valid = ids >= 0
     # Frame of the latest valid id at or before each frame (-1 before the first), carried forward.
     frame = np.arange(n_frames)[:, None]
@@ -251,7 +266,8 @@ def id_switches(trace: EvalTrace) -> int:
     previous = latest[:-1]  # (F-1, P) latest valid frame before frames 1..F-1
     previous_id = np.take_along_axis(ids, np.maximum(previous, 0), axis=0)
     switch = valid[1:] & (previous >= 0) & (ids[1:] != previous_id)
-    return int(switch.sum())
+    frames, people = np.nonzero(switch)
+    return frames + 1, people
 
 
 def latency_ms(trace: EvalTrace, percentile: float) -> float:
@@ -274,6 +290,7 @@ def score(trace: EvalTrace) -> dict[str, float | dict[str, float]]:
         "lr_swap_rate": lr_swap_rate(trace),
         "bone_length_cv": bone_length_cv(trace),
         "id_switches": float(id_switches(trace)),
+        "id_swaps": float(id_swaps(trace)),
         "latency_ms_p50": latency_ms(trace, 50.0),
         "latency_ms_p99": latency_ms(trace, 99.0),
     }
