@@ -7,7 +7,7 @@ import pytest
 
 from wamt import quaternion
 from wamt.identity import IdentityParams, IdentityTracker, Sensors, behind_bodies, body_centres
-from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M
+from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.pose import Frame, Sightings
 
 DT = 1 / 30
@@ -205,14 +205,18 @@ def test_a_person_no_body_hides_is_lost_as_usual():
     assert not any(answer.hidden.any() for _, answer in out)
 
 
-def sized_frame(t: float, users: dict[int, tuple[float, float, float]]) -> Frame:
+def sized_frame(t: float, users: dict[int, tuple[float, float, float]], clear: tuple[str, ...] = ()) -> Frame:
     """Cell "a"'s frame: one user per local id, (x, z, scale): waist at floor position (x, z), a rest pose
-    scaled by ``scale``."""
+    scaled by ``scale``; only the ``clear`` joints tracked (the others inferred), or all if none are named."""
     ids = np.array(sorted(users))
     rest = rest_pose((0.0, 1.0, 0.0)) - [0.0, 1.0, 0.0]
     poses = np.stack([rest * users[u][2] + [users[u][0], users[u][2], users[u][1]] for u in ids])
+    confidence = np.ones(N_JOINTS)
+    if clear:
+        confidence[:] = 0.5
+        confidence[[joint_index(name) for name in clear]] = 1.0
     return Frame.from_arrays("a", t, 0, ids, poses, np.tile(quaternion.IDENTITY, (len(ids), N_JOINTS, 1)),
-                             np.ones((len(ids), N_JOINTS)))
+                             np.tile(confidence, (len(ids), 1)))
 
 
 def test_two_people_lost_together_are_told_apart_by_their_size_when_they_come_back():
@@ -226,6 +230,21 @@ def test_two_people_lost_together_are_told_apart_by_their_size_when_they_come_ba
     out = run(tracker, steps)
     assert out[59][0].tolist() == [1, 2]
     assert out[-1][0].tolist() == [1, 2]
+
+
+@pytest.mark.parametrize(("scale", "person"), [(0.8, 2), (1.1, 1)])
+def test_people_lost_together_are_told_apart_by_their_stature_where_a_sighting_holds_no_bone(scale, person):
+    """Back after 2 s with only their head and neck clear (no bone seen at both ends), between the spots where
+    the two were last seen: the short one or the tall one, by the height of their neck."""
+    tracker = IdentityTracker()
+    tall, short = (-1.0, 2.0, 1.1), (1.0, 2.0, 0.8)
+    steps = [(k * DT, [sized_frame(k * DT, {1: tall, 2: short})]) for k in range(60)]
+    steps += [(k * DT, [frame("a", k * DT, {})]) for k in range(60, 120)]
+    back = {3: (-0.1, 2.0, scale)}
+    steps += [(k * DT, [sized_frame(k * DT, back, clear=("head", "neck"))]) for k in range(120, 125)]
+    out = run(tracker, steps)
+    assert out[59][0].tolist() == [1, 2]
+    assert out[-1][0].tolist() == [person]
 
 
 @pytest.mark.parametrize(("new_z", "is_them"), [(2.55, False), (2.95, True)])

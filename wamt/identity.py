@@ -13,8 +13,9 @@ someone appears within ``reidentify_m`` of where they were predicted to be (fart
 ``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and confirmed afresh,
 until they are forgotten after ``forget_after_s``.
 
-People lost together are told apart by their size as well: the lengths of a few bones, learned from
-every sighting, weigh in the re-identification of someone lost.
+People lost together are told apart by their size as well: the lengths of a few bones and their stature
+(the height of their neck above the floor), learned from every sighting, weigh in the re-identification of
+someone lost.
 
 Where the node knows the cells' sensors, bodies hide one another: a person unseen but predicted behind a
 user's body, in view of that user's sensor, stays predicted, not lost, for up to ``hidden_keep_s`` while
@@ -120,12 +121,18 @@ _SIZE_BONES = np.array([[joint_index(a), joint_index(b)] for a, b in (
     ("waist", "torso"), ("torso", "neck"), ("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow"),
     ("left_hip", "left_knee"), ("right_hip", "right_knee"), ("left_knee", "left_ankle"),
     ("right_knee", "right_ankle"))])
-# A person's bone lengths: the mean of their sightings, a running mean once there are this many.
+# A person's sizes (bone lengths, stature): the mean of their sightings, a running mean once there are this
+# many.
 _SIZE_SAMPLES = 300.0
 # A size is told from at least this many bones seen at both ends; a difference in size (the mean log
 # ratio of bone lengths) costs a re-identification this many metres per unit.
 _SIZE_MIN_BONES = 3
 _SIZE_COST_M = 15.0
+# Stature needs one clear joint, the neck (the floor is at y = 0), where a first sighting at a view's edge
+# often holds no bone at both ends: a child among adults, or someone a head taller, is told apart by it.
+# Someone crouching is shorter for a while, so it weighs less than the bones.
+_NECK = joint_index("neck")
+_STATURE_COST_M = 10.0
 
 
 @Kernel
@@ -142,6 +149,23 @@ def _bone_lengths(positions, confidence, bones, out):
                 out[u, b] = math.sqrt(dx * dx + dy * dy + dz * dz)
             else:
                 out[u, b] = math.nan
+
+
+def _sizes(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """(users, B + 1) metres: each user's _SIZE_BONES lengths, then their stature; NaN where not tracked."""
+    bones = np.empty((positions.shape[0], len(_SIZE_BONES)))
+    _bone_lengths(positions, confidence, _SIZE_BONES, bones)
+    stature = np.where(confidence[:, _NECK] >= 1.0, positions[:, _NECK, 1], np.nan)
+    return np.concatenate([bones, stature[:, None]], axis=1)
+
+
+def _size_cost_m(sizes: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """(users, people) metres a re-identification costs for the users' sizes (users, B + 1) against the
+    people's (people, B + 1) (see _sizes)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        stature = np.abs(np.log(sizes[:, None, -1] / known[None, :, -1]))
+    return (_SIZE_COST_M * _size_mismatch(sizes[:, :-1], known[:, :-1])
+            + _STATURE_COST_M * np.where(np.isfinite(stature), stature, 0.0))
 
 
 def _size_mismatch(lengths: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -261,9 +285,9 @@ def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, las
 
 @Kernel
 def _learn_sizes(rows, lengths, most, known, samples):
-    """Fold each user's bone lengths (users, B; NaN where unknown) into the person they are (rows (users,)):
-    known (people, B) metres, the mean of their sightings (a running mean after ``most``), and samples
-    (people, B) how many; in place."""
+    """Fold each user's sizes (users, S; NaN where unknown) into the person they are (rows (users,)):
+    known (people, S) metres, the mean of their sightings (a running mean after ``most``), and samples
+    (people, S) how many; in place."""
     total = np.zeros(known.shape)
     count = np.zeros(known.shape)
     for u in range(rows.size):
@@ -309,8 +333,8 @@ class Assignment:
 
 def _people_table() -> KeyedTable:
     return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hidden_s": -math.inf,
-                       "hits": 0, "bones_m": np.full(len(_SIZE_BONES), np.nan),
-                       "bone_samples": np.zeros(len(_SIZE_BONES))})
+                       "hits": 0, "sizes_m": np.full(len(_SIZE_BONES) + 1, np.nan),
+                       "size_samples": np.zeros(len(_SIZE_BONES) + 1)})
 
 
 def _pairing_table() -> KeyedTable:
@@ -326,7 +350,7 @@ class IdentityTracker:
     """Global ids for the users of many cells, kept from merge to merge.
 
     State: the people (key: global id; their centre and velocity, when last seen, when last kept hidden,
-    in how many merges since found or found again, their bone lengths and from how many sightings),
+    in how many merges since found or found again, their sizes and from how many sightings),
     the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id) and when
     a cell last lost a person it was following (key: pair_keys of cell code and global id).
     """
@@ -348,10 +372,9 @@ class IdentityTracker:
         codes = self._codes(sightings.cells)[sightings.view]
         paired = self._pairing.rows(pair_keys(codes, sightings.user_ids))
         before = self._pairing.columns["person"][paired]
-        lengths = np.empty((sightings.n_users, len(_SIZE_BONES)))
-        _bone_lengths(sightings.positions, sightings.position_confidence, _SIZE_BONES, lengths)
+        sizes = _sizes(sightings.positions, sightings.position_confidence)
         in_front = self._in_front(codes, sightings.view, before, centres, sensors, now)
-        rows = self._match(sightings, before, centres, lengths, in_front, now)
+        rows = self._match(sightings, before, centres, sizes, in_front, now)
         rows = self._welcome(sightings.view, centres, rows)
         ids = self._people.keys[rows]
         self._pairing.columns["person"][paired] = ids
@@ -362,7 +385,7 @@ class IdentityTracker:
             current[paired] = True
             self._remember_lost(~current, now)
             self._pairing.keep(current)
-        self._update(rows, centres, lengths, now)
+        self._update(rows, centres, sizes, now)
         people = self._people.columns
         _confirm_clear(rows, sightings.position_confidence, self.params.confirm_clear_share,
                        self.params.confirm_after, people["hits"])
@@ -436,12 +459,12 @@ class IdentityTracker:
         return out
 
     def _match(
-        self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, lengths: np.ndarray,
+        self, sightings: Sightings, before: np.ndarray, centres: np.ndarray, sizes: np.ndarray,
         in_front: np.ndarray | None, now: float,
     ) -> np.ndarray:
         """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
-        id of the person each user was paired with in the last merge, -1 for none; lengths: the users'
-        bone lengths; in_front: (users, people) the pairs that may not match (see :meth:`_in_front`)."""
+        id of the person each user was paired with in the last merge, -1 for none; sizes: the users'
+        (see _sizes); in_front: (users, people) the pairs that may not match (see :meth:`_in_front`)."""
         view = sightings.view
         people = self._people.columns
         n_users, n_people = centres.shape[0], len(self._people)
@@ -455,7 +478,7 @@ class IdentityTracker:
         unseen_s = now - people["last_seen"]
         lost = np.flatnonzero(unseen_s - p.lost_after_s > 0)
         if lost.size:
-            extra[:, lost] = _SIZE_COST_M * _size_mismatch(lengths, people["bones_m"][lost])
+            extra[:, lost] = _size_cost_m(sizes, people["sizes_m"][lost])
         if in_front is not None:
             extra[in_front] = _FAR
         cost = np.empty((n_users, n_people))
@@ -506,13 +529,13 @@ class IdentityTracker:
         rows[strangers] = self._people.find(ids[owner])
         return rows
 
-    def _update(self, rows: np.ndarray, centres: np.ndarray, lengths: np.ndarray, now: float) -> None:
+    def _update(self, rows: np.ndarray, centres: np.ndarray, sizes: np.ndarray, now: float) -> None:
         """Move the people seen to the mean of their sightings, smoothing their velocity, and learn their
-        bone lengths (users, bones)."""
+        sizes (users, B + 1; see _sizes)."""
         people = self._people.columns
         _move(rows, centres, now, self.params.max_speed_m_s, self.params.lost_after_s, people["centre"],
               people["velocity"], people["last_seen"], people["hidden_s"], people["hits"])
-        _learn_sizes(rows, lengths, _SIZE_SAMPLES, people["bones_m"], people["bone_samples"])
+        _learn_sizes(rows, sizes, _SIZE_SAMPLES, people["sizes_m"], people["size_samples"])
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
