@@ -17,7 +17,7 @@ from wamt.scenario import load_scenario
 from wamt.warmup import warm_up
 
 KERNELS = [node._arrange, mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place,
-           fusion._follow, identity._centres, identity._nearest, identity._move, identity._bone_lengths,
+           fusion._follow, identity._centres, identity._nearest, identity._move, identity._sizes_into,
            identity._learn_sizes, identity._confirm_clear]
 
 

@@ -136,11 +136,12 @@ _STATURE_COST_M = 10.0
 
 
 @Kernel
-def _bone_lengths(positions, confidence, bones, out):
-    """Into out (users, B): each user's lengths of ``bones`` (B, 2) joint pairs, metres, NaN where an end is
-    not tracked."""
+def _sizes_into(positions, confidence, bones, neck, out):
+    """Into out (users, B + 1): each user's lengths of ``bones`` (B, 2) joint pairs, then the height of
+    joint ``neck``, metres, NaN where an end is not tracked."""
+    n_bones = bones.shape[0]
     for u in range(out.shape[0]):
-        for b in range(bones.shape[0]):
+        for b in range(n_bones):
             i, j = bones[b, 0], bones[b, 1]
             if confidence[u, i] >= 1.0 and confidence[u, j] >= 1.0:
                 dx = positions[u, j, 0] - positions[u, i, 0]
@@ -149,14 +150,14 @@ def _bone_lengths(positions, confidence, bones, out):
                 out[u, b] = math.sqrt(dx * dx + dy * dy + dz * dz)
             else:
                 out[u, b] = math.nan
+        out[u, n_bones] = positions[u, neck, 1] if confidence[u, neck] >= 1.0 else math.nan
 
 
 def _sizes(positions: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     """(users, B + 1) metres: each user's _SIZE_BONES lengths, then their stature; NaN where not tracked."""
-    bones = np.empty((positions.shape[0], len(_SIZE_BONES)))
-    _bone_lengths(positions, confidence, _SIZE_BONES, bones)
-    stature = np.where(confidence[:, _NECK] >= 1.0, positions[:, _NECK, 1], np.nan)
-    return np.concatenate([bones, stature[:, None]], axis=1)
+    sizes = np.empty((positions.shape[0], len(_SIZE_BONES) + 1))
+    _sizes_into(positions, confidence, _SIZE_BONES, _NECK, sizes)
+    return sizes
 
 
 def _size_cost_m(sizes: np.ndarray, known: np.ndarray) -> np.ndarray:
