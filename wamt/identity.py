@@ -285,16 +285,16 @@ def _move(rows, centres, now, max_speed_m_s, lost_after_s, centre, velocity, las
 
 
 @Kernel
-def _learn_sizes(rows, lengths, most, known, samples):
+def _learn_sizes(rows, sizes, most, known, samples):
     """Fold each user's sizes (users, S; NaN where unknown) into the person they are (rows (users,)):
     known (people, S) metres, the mean of their sightings (a running mean after ``most``), and samples
     (people, S) how many; in place."""
     total = np.zeros(known.shape)
     count = np.zeros(known.shape)
     for u in range(rows.size):
-        for b in range(lengths.shape[1]):
-            if math.isfinite(lengths[u, b]):
-                total[rows[u], b] += lengths[u, b]
+        for b in range(sizes.shape[1]):
+            if math.isfinite(sizes[u, b]):
+                total[rows[u], b] += sizes[u, b]
                 count[rows[u], b] += 1.0
     for k in range(known.shape[0]):
         for b in range(known.shape[1]):
@@ -464,8 +464,9 @@ class IdentityTracker:
         in_front: np.ndarray | None, now: float,
     ) -> np.ndarray:
         """The row of the known person each user is, -1 for none: optimal within each view. ``before``: the
-        id of the person each user was paired with in the last merge, -1 for none; sizes: the users'
-        (see _sizes); in_front: (users, people) the pairs that may not match (see :meth:`_in_front`)."""
+        id of the person each user was paired with in the last merge, -1 for none; sizes: the users' bone
+        lengths and stature (see _sizes); in_front: (users, people) the pairs that may not match (see
+        :meth:`_in_front`)."""
         view = sightings.view
         people = self._people.columns
         n_users, n_people = centres.shape[0], len(self._people)
