@@ -34,7 +34,7 @@ def test_gait_motion_is_a_motion_that_never_ends():
     assert isinstance(walk, Motion) and walk.duration_s == math.inf
 
 
-@pytest.mark.parametrize("t", [0.0, 0.7, 2.9])
+@pytest.mark.parametrize("t", [-0.2, 0.0, 0.7, 2.9])
 def test_gait_motion_is_speed_times_time_along_a_straight_path(t):
     walk = GaitMotion([(1.0, 2.0), (1.0, 8.0)], 1.5)
     pos, rot = walk.pose_at(t)

@@ -92,7 +92,10 @@ class GaitMotion:
     def _places(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Floor positions (T, 2) and headings (T,) along the path at times (T,)."""
         length = self.path_length_m
-        travelled = np.mod(self._speed * t_s, 2.0 * length)
+        # Before t = 0 the walker comes along the first segment into the start (cells start a frame or two
+        # early): back along the path would be walking backwards, facing the way the walk starts.
+        distance = self._speed * t_s
+        travelled = np.where(distance < 0.0, distance, np.mod(distance, 2.0 * length))
         backwards = travelled > length
         along = np.where(backwards, 2.0 * length - travelled, travelled)
         seg = np.clip(np.searchsorted(self._cumulative, along, side="right") - 1, 0, len(self._points) - 2)
