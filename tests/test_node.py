@@ -249,6 +249,27 @@ def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
     assert views[1].noise_m[0] == sensor_model("kinect-v2").noise_m
 
 
+def test_someone_not_yet_confirmed_is_merged_but_left_out_of_the_output():
+    # The strategy follows them from their first sighting, so its filters and mirror decisions have that
+    # history behind them at the first frame shown.
+    views = []
+    paper = merge.strategy("paper")
+
+    def recording(v):
+        views.append(v)
+        return paper(v)
+
+    n = Node("root", {"a": Transform.identity()}, RATE, strategy=recording,
+             identities=IdentityTracker(IdentityParams(confirm_after=2)))
+    # Mostly inferred joints: no body a tracker shows clearly, so not confirmed at once.
+    inferred = Frame.from_arrays("a", 0.0, 1, np.array([1]), rest_pose((0, 1, 2))[None],
+                                 np.tile(quaternion.IDENTITY, (1, N_JOINTS, 1)), np.full((1, N_JOINTS), 0.5))
+    first = n.submit(inferred, 0.0)
+    second = n.submit(frame("a", PERIOD, (0, 1, 2), seq=2), PERIOD)
+    assert first is not None and first.n_users == 0
+    assert second.n_users == 1 and [v.person_ids.tolist() for v in views] == [second.user_ids.tolist()] * 2
+
+
 def test_learned_profiles_are_handed_to_the_nodes_below_under_their_own_ids():
     fusion = WamtFusion(FusionSettings(profile_seconds=0.2))
     n = Node("root", {"pc-a": Transform.identity(), "pc-b": Transform.identity()}, RATE, fusion,

@@ -323,13 +323,15 @@ def _confirm_clear(rows, confidence, share, confirm_after, hits):
 class Assignment:
     """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
     confirmed; ``unseen`` (k,) the confirmed people no cell saw in this merge who are not lost yet,
-    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres, and ``hidden`` (k,)
-    which of them are predicted behind someone's body, seen from a sensor."""
+    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres, ``hidden`` (k,)
+    which of them are predicted behind someone's body, seen from a sensor, and ``tentative`` (users,) the
+    global id of each user not yet confirmed, -1 for the others."""
 
     ids: np.ndarray
     unseen: np.ndarray
     unseen_centres: np.ndarray
     hidden: np.ndarray
+    tentative: np.ndarray
 
 
 def _people_table() -> KeyedTable:
@@ -364,9 +366,9 @@ class IdentityTracker:
     _next_id: int = 1
 
     def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
-        """The global id of each stacked user (-1 for users who are not yet confirmed people: they are left
-        out of the merge), and the people out of sight for less than ``lost_after_s`` (``hidden_keep_s``
-        while hidden). sensors: each view's sensor (None: none known)."""
+        """The global id of each stacked user (-1 for users who are not yet confirmed people: the merge
+        follows them but leaves them out of its output), and the people out of sight for less than
+        ``lost_after_s`` (``hidden_keep_s`` while hidden). sensors: each view's sensor (None: none known)."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
         # Every user of the merge has a pairing row; one new to the merge starts paired with nobody (-1).
@@ -392,7 +394,8 @@ class IdentityTracker:
                        self.params.confirm_after, people["hits"])
         confirmed = people["hits"] >= self.params.confirm_after
         unseen, predicted, hidden = self._out_of_sight(confirmed, sightings, centres, sensors, now)
-        return Assignment(np.where(confirmed[rows], ids, -1), unseen, predicted, hidden)
+        return Assignment(np.where(confirmed[rows], ids, -1), unseen, predicted, hidden,
+                          np.where(confirmed[rows], -1, ids))
 
     def _out_of_sight(
         self, confirmed: np.ndarray, sightings: Sightings, centres: np.ndarray, sensors: Sensors | None, now: float

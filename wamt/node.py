@@ -207,7 +207,10 @@ class Node:
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
-        ids = answer.ids
+        # People not yet confirmed are merged but not output: a strategy's filters and decisions then have a
+        # frame's history behind them at the first frame it shows (where someone walks, which a mirror
+        # decision goes by).
+        ids = np.where(answer.ids >= 0, answer.ids, answer.tentative)
         people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent, now))))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
@@ -217,6 +220,9 @@ class Node:
         self._remember_cells(views, answer.unseen, now)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
+        tentative = answer.tentative[answer.tentative >= 0]
+        if tentative.size:
+            placed &= ~_members(people, tentative)
         if not placed.any():
             return Frame.empty(self.name, as_of, self._sequence)
         if placed.all():
