@@ -47,6 +47,18 @@ def node(*cells, **offsets):
     return Node("root", placements, RATE, identities=IdentityTracker(IdentityParams(confirm_after=1)))
 
 
+def recording_paper():
+    """The paper strategy, keeping every Views it is given: (that list, the strategy)."""
+    views = []
+    paper = merge.strategy("paper")
+
+    def recording(v):
+        views.append(v)
+        return paper(v)
+
+    return views, recording
+
+
 def test_merges_once_every_tracking_cell_has_delivered():
     n = node("a", "b")
     assert n.submit(frame("a", 0.0, (0, 1, 2)), 0.0) is None
@@ -229,13 +241,7 @@ def test_frame_from_unknown_cell_is_rejected_by_name():
 
 
 def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
-    views = []
-    paper = merge.strategy("paper")
-
-    def recording(v):
-        views.append(v)
-        return paper(v)
-
+    views, recording = recording_paper()
     n = Node("root", {"a": Transform.identity()}, RATE, strategy=recording,
              sensors={"a": sensor_model("kinect-v2")}, identities=IdentityTracker(IdentityParams(confirm_after=1)))
     n.submit(frame("a", 0.0, (0, 1, 2)), 0.0)
@@ -252,13 +258,7 @@ def test_the_strategy_sees_each_sensor_where_the_calibration_in_force_puts_it():
 def test_someone_not_yet_confirmed_is_merged_but_left_out_of_the_output():
     # The strategy follows them from their first sighting, so its filters and mirror decisions have that
     # history behind them at the first frame shown.
-    views = []
-    paper = merge.strategy("paper")
-
-    def recording(v):
-        views.append(v)
-        return paper(v)
-
+    views, recording = recording_paper()
     n = Node("root", {"a": Transform.identity()}, RATE, strategy=recording,
              identities=IdentityTracker(IdentityParams(confirm_after=2)))
     # Mostly inferred joints: no body a tracker shows clearly, so not confirmed at once.
