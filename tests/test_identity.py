@@ -101,10 +101,12 @@ def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
     assert out[9][0].tolist() == [1] and out[-1][0].tolist() == [1]
 
 
-def test_someone_back_after_being_lost_is_confirmed_afresh_under_their_old_id():
-    # One merge's flicker is nobody, new or known: the first merge back, half inferred, is not reported.
+def test_someone_back_after_being_lost_is_reported_at_once_under_their_old_id():
+    # A known person found again is no flicker, even half inferred; a newcomer so is not reported at once.
     out = gone_and_back(30, (0.4, 2.0), clear=0.5)
-    assert [ids[0].tolist() for ids in out[-5:]] == [[-1], [1], [1], [1], [1]]
+    assert [ids[0].tolist() for ids in out[-5:]] == [[1]] * 5
+    out = gone_and_back(30, (3.0, 2.0), clear=0.5)
+    assert out[-5][0].tolist() == [-1] and out[-4][0].tolist() not in ([-1], [1])
     # Unseen for a moment only (not lost), they are reported at once.
     out = gone_and_back(5, (0.1, 2.0))
     assert [ids[0].tolist() for ids in out[-5:]] == [[1]] * 5

@@ -10,8 +10,8 @@ A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm
 clearly (``confirm_clear_share`` of the joints tracked, not inferred) in one (only confirmed people are
 reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
 someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
-``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and confirmed afresh,
-until they are forgotten after ``forget_after_s``.
+``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and reported again at
+once, until they are forgotten after ``forget_after_s``.
 
 People lost together are told apart by their size as well: the lengths of a few bones and their stature
 (the height of their neck above the floor), learned from every sighting, weigh in the re-identification of
@@ -336,7 +336,7 @@ class Assignment:
 
 def _people_table() -> KeyedTable:
     return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hidden_s": -math.inf,
-                       "hits": 0, "sizes_m": np.full(len(_SIZE_BONES) + 1, np.nan),
+                       "hits": 0, "confirmed": False, "sizes_m": np.full(len(_SIZE_BONES) + 1, np.nan),
                        "size_samples": np.zeros(len(_SIZE_BONES) + 1)})
 
 
@@ -353,7 +353,8 @@ class IdentityTracker:
     """Global ids for the users of many cells, kept from merge to merge.
 
     State: the people (key: global id; their centre and velocity, when last seen, when last kept hidden,
-    in how many merges since found or found again, their sizes and from how many sightings),
+    in how many merges since found or found again, whether ever confirmed, their sizes and from how many
+    sightings),
     the pairing of the last merge (key: :func:`~wamt.table.pair_keys` of cell code and user id) and when
     a cell last lost a person it was following (key: pair_keys of cell code and global id).
     """
@@ -392,7 +393,9 @@ class IdentityTracker:
         people = self._people.columns
         _confirm_clear(rows, sightings.position_confidence, self.params.confirm_clear_share,
                        self.params.confirm_after, people["hits"])
-        confirmed = people["hits"] >= self.params.confirm_after
+        # A known person found again is no flicker: reported at once, as someone out of sight for a moment is.
+        confirmed = people["confirmed"] | (people["hits"] >= self.params.confirm_after)
+        people["confirmed"] |= confirmed
         unseen, predicted, hidden = self._out_of_sight(confirmed, sightings, centres, sensors, now)
         return Assignment(np.where(confirmed[rows], ids, -1), unseen, predicted, hidden,
                           np.where(confirmed[rows], -1, ids))
