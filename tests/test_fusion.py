@@ -489,6 +489,29 @@ def test_the_filter_takes_the_labels_the_views_give_when_they_change():
     assert np.linalg.norm(fused.positions[0, foot] - truth[MIRROR][foot]) < 0.005
 
 
+def test_a_joint_far_off_a_body_where_predicted_goes_on_as_predicted_unless_its_mirror_was_there():
+    # A far Kinect's inferred guess a metre out is no reason to restart a hand's track while the rest of the
+    # body is where predicted; a body found somewhere new restarts every joint, and a hand measured where
+    # its mirror was predicted (the labels changed) follows the labels.
+    filt = make_filter(FusionSettings())
+    tracks = Tracks(**{k: v[None].copy() for k, v in TRACK_DEFAULTS.items()})
+    truth = standing()[None]
+    variance, dt, bridge_s = np.full((1, N_JOINTS), 0.02**2), np.array([1 / 30]), np.array([0.5])
+    for _ in range(30):
+        tracks, _ = filt.update(tracks, truth, variance, dt, bridge_s)
+    stray = truth.copy()
+    stray[0, HAND] += [0.0, 0.0, 1.0]
+    out, _ = filt.update(tracks, stray, variance, dt, bridge_s)
+    assert np.linalg.norm(out.position[0, HAND] - truth[0, HAND]) < 0.01
+    moved = truth + [3.0, 0.0, 0.0]
+    out, _ = filt.update(tracks, moved, variance, dt, bridge_s)
+    np.testing.assert_allclose(out.position[0], moved[0])
+    relabelled = truth.copy()
+    relabelled[0, HAND] = truth[0, MIRROR[HAND]]
+    out, _ = filt.update(tracks, relabelled, variance, dt, bridge_s)
+    np.testing.assert_allclose(out.position[0, HAND], truth[0, MIRROR[HAND]])
+
+
 def test_the_filter_bridges_short_gaps_only():
     truth = standing()
     fusion = WamtFusion(plain(filter="kalman", bridge_s=0.2))

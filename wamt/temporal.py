@@ -5,7 +5,9 @@ The filters work on the joints of many people at once: :class:`Tracks` holds the
 time step into new tracks. Per joint the tracks keep how long ago it was last measured: a joint without
 a measurement is predicted for up to its person's ``bridge_s`` and then given up. A measurement further than
 ``RESET_M`` from the prediction restarts its joint: the person has been confused with someone else, or
-was found again somewhere new, and smoothing towards it would only lag.
+was found again somewhere new, and smoothing towards it would only lag; but while the rest of the body is
+where predicted, a joint so far off and not where its mirror joint was predicted is a tracker's bad guess,
+and its track goes on as predicted for a few frames.
 """
 
 from __future__ import annotations
@@ -18,12 +20,18 @@ import numpy as np
 
 from .compiled import Kernel
 from .errors import ConfigError
-from .joints import N_JOINTS
+from .joints import MIRROR, N_JOINTS
 
 __all__ = ["Tracks", "JointFilter", "KalmanFilter", "OneEuroFilter", "PassThrough", "make_filter", "FILTERS",
            "RESET_M", "TRACK_DEFAULTS"]
 
 RESET_M = 0.5
+# A body is where predicted when at least so many of its measured joints are, to within this median distance.
+_STEADY_MIN_JOINTS = 8
+_STEADY_M = 0.15
+# A joint goes on as predicted past a measurement far off only while its prediction is this sure (m^2): a few
+# frames.
+_STRAY_VARIANCE_M2 = 0.2**2
 
 #: A new person's tracks, per person: nothing known yet.
 TRACK_DEFAULTS = {
@@ -99,13 +107,24 @@ class KalmanFilter:
 def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_position, q, bridge_s,
             out_position, out_velocity, out_unseen_s, out_covariance, predicted):
     """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the
-    measurement where there is one, restarted where it is further than RESET_M off, given up where unseen
-    for longer than bridge_s[p]; predicted (P, J) says where the value is a prediction. Element by element:
-    a joint takes a few dozen scalar steps."""
+    measurement where there is one, restarted where it is further than RESET_M off (but for a stray guess,
+    see the module's docstring), given up where unseen for longer than bridge_s[p]; predicted (P, J) says
+    where the value is a prediction. Element by element: a joint takes a few dozen scalar steps."""
     n_people, n_joints = unseen_s.shape
+    residual = np.empty(n_joints)
     for p in range(n_people):
         step = dt[p]
         squared = step * step
+        # How far each measured joint lies from its prediction, and from its mirror joint's.
+        for j in range(n_joints):
+            residual[j] = math.inf
+            rx = measured[p, j, 0] - (position[p, j, 0] + velocity[p, j, 0] * step)
+            ry = measured[p, j, 1] - (position[p, j, 1] + velocity[p, j, 1] * step)
+            rz = measured[p, j, 2] - (position[p, j, 2] + velocity[p, j, 2] * step)
+            if math.isfinite(rx) and math.isfinite(ry) and math.isfinite(rz) and math.isfinite(variance[p, j]):
+                residual[j] = math.sqrt(rx * rx + ry * ry + rz * rz)
+        known = residual[np.isfinite(residual)]
+        steady = known.size >= _STEADY_MIN_JOINTS and np.median(known) <= _STEADY_M
         for j in range(n_joints):
             # F P F^T + Q for F = [[1, dt], [0, 1]].
             c00, c01, c11 = covariance[p, j, 0, 0], covariance[p, j, 0, 1], covariance[p, j, 1, 1]
@@ -118,8 +137,17 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             mx, my, mz, var = measured[p, j, 0], measured[p, j, 1], measured[p, j, 2], variance[p, j]
             seen = math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz) and math.isfinite(var)
             rx, ry, rz = mx - x, my - y, mz - z
-            # Further off, a joint starts afresh.
+            # Further off, a joint starts afresh: the person was confused with someone else, found again
+            # somewhere new, or relabelled (the joint lies where its mirror joint was predicted). A joint far
+            # off a body otherwise where predicted, and not where its mirror was, is a tracker's bad guess
+            # (an inferred knee a metre out): the track goes on as predicted.
             correct = seen and math.sqrt(rx * rx + ry * ry + rz * rz) <= RESET_M
+            m = MIRROR[j]
+            ox = mx - (position[p, m, 0] + velocity[p, m, 0] * step)
+            oy = my - (position[p, m, 1] + velocity[p, m, 1] * step)
+            oz = mz - (position[p, m, 2] + velocity[p, m, 2] * step)
+            relabelled = not math.sqrt(ox * ox + oy * oy + oz * oz) > RESET_M
+            stray = seen and not correct and steady and m != j and not relabelled and p00 < _STRAY_VARIANCE_M2
             unseen = 0.0 if seen else unseen_s[p, j] + step
             lost = unseen > bridge_s[p]
             out_unseen_s[p, j] = unseen
@@ -132,6 +160,8 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
                 vx, vy, vz = vx + gain_v * rx, vy + gain_v * ry, vz + gain_v * rz
                 # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
                 p00, p01, p11 = p00 - gain_p * p00, p01 - gain_p * p01, p11 - gain_v * p01
+            elif stray:
+                pass
             elif seen:
                 # A fresh joint starts from its measurement, knowing nothing of its velocity.
                 x, y, z, vx, vy, vz = mx, my, mz, 0.0, 0.0, 0.0
