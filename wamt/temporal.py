@@ -115,7 +115,7 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
     for p in range(n_people):
         step = dt[p]
         squared = step * step
-        # How far each measured joint lies from its prediction, and from its mirror joint's.
+        # How far each measured joint lies from its prediction: is the body where predicted?
         for j in range(n_joints):
             residual[j] = math.inf
             rx = measured[p, j, 0] - (position[p, j, 0] + velocity[p, j, 0] * step)
@@ -138,9 +138,9 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             seen = math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz) and math.isfinite(var)
             rx, ry, rz = mx - x, my - y, mz - z
             # Further off, a joint starts afresh: the person was confused with someone else, found again
-            # somewhere new, or relabelled (the joint lies where its mirror joint was predicted). A joint far
-            # off a body otherwise where predicted, and not where its mirror was, is a tracker's bad guess
-            # (an inferred knee a metre out): the track goes on as predicted.
+            # somewhere new, or relabelled (the joint lies where its mirror joint was predicted). A limb's
+            # joint far off a body otherwise where predicted, and not where its mirror was, is a tracker's
+            # bad guess (an inferred knee a metre out): the track goes on as predicted.
             correct = seen and math.sqrt(rx * rx + ry * ry + rz * rz) <= RESET_M
             m = MIRROR[j]
             ox = mx - (position[p, m, 0] + velocity[p, m, 0] * step)
@@ -160,9 +160,7 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
                 vx, vy, vz = vx + gain_v * rx, vy + gain_v * ry, vz + gain_v * rz
                 # Joseph-free update of the 2 x 2 covariance: P - K [P00 P01].
                 p00, p01, p11 = p00 - gain_p * p00, p01 - gain_p * p01, p11 - gain_v * p01
-            elif stray:
-                pass
-            elif seen:
+            elif seen and not stray:
                 # A fresh joint starts from its measurement, knowing nothing of its velocity.
                 x, y, z, vx, vy, vz = mx, my, mz, 0.0, 0.0, 0.0
                 p00, p01, p11 = var, 0.0, 1.0
