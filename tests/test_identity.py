@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wamt import quaternion
-from wamt.identity import IdentityParams, IdentityTracker, Sensors, behind_bodies, body_centres
+from wamt.identity import Assignment, IdentityParams, IdentityTracker, Sensors, behind_bodies, body_centres
 from wamt.joints import N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.pose import Frame, Sightings
 
@@ -35,9 +35,14 @@ def frame(cell: str, t: float, users: dict[int, tuple[float, float]], clear: flo
     )
 
 
+def reported(answer: Assignment) -> np.ndarray:
+    """The global ids of an assignment's users as a node reports them: -1 for people not yet confirmed."""
+    return np.where(answer.confirmed, answer.ids, -1)
+
+
 def assign(tracker: IdentityTracker, t: float, frames: list[Frame]) -> list[np.ndarray]:
-    """The global ids of each frame's users, in the order of ``frames``."""
-    ids = tracker.assign(Sightings.of_frames(frames), t).ids
+    """The reported global ids of each frame's users, in the order of ``frames``."""
+    ids = reported(tracker.assign(Sightings.of_frames(frames), t))
     return np.split(ids, np.cumsum([f.n_users for f in frames])[:-1]) if frames else []
 
 
@@ -177,9 +182,9 @@ def test_a_body_hides_what_lies_behind_it_from_its_sensor_within_its_range():
 
 
 def hiding(tracker: IdentityTracker, t: float, users: dict[int, tuple[float, float]]) -> tuple[list, object]:
-    """One merge of cell "a" at the origin (SENSOR): the ids of its users, and the assignment."""
+    """One merge of cell "a" at the origin (SENSOR): the reported ids of its users, and the assignment."""
     answer = tracker.assign(Sightings.of_frames([frame("a", t, users)]), t, SENSOR)
-    return answer.ids.tolist(), answer
+    return reported(answer).tolist(), answer
 
 
 def test_a_person_hidden_behind_a_passer_by_stays_predicted_and_keeps_their_id():

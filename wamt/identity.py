@@ -321,17 +321,17 @@ def _confirm_clear(rows, confidence, share, confirm_after, hits):
 
 @dataclass(frozen=True, eq=False)
 class Assignment:
-    """One merge's identities: ``ids`` (users,) the global id of each stacked user, -1 for users not yet
-    confirmed; ``unseen`` (k,) the confirmed people no cell saw in this merge who are not lost yet,
-    ``unseen_centres`` (k, 3) where their bodies are predicted to be, world metres, ``hidden`` (k,)
-    which of them are predicted behind someone's body, seen from a sensor, and ``tentative`` (users,) the
-    global id of each user not yet confirmed, -1 for the others."""
+    """One merge's identities: ``ids`` (users,) the global id of each stacked user and ``confirmed``
+    (users,) whether that person is confirmed (only they are reported); ``unseen`` (k,) the confirmed people
+    no cell saw in this merge who are not lost yet, ``unseen_centres`` (k, 3) where their bodies are
+    predicted to be, world metres, and ``hidden`` (k,) which of them are predicted behind someone's body,
+    seen from a sensor."""
 
     ids: np.ndarray
+    confirmed: np.ndarray
     unseen: np.ndarray
     unseen_centres: np.ndarray
     hidden: np.ndarray
-    tentative: np.ndarray
 
 
 def _people_table() -> KeyedTable:
@@ -367,8 +367,8 @@ class IdentityTracker:
     _next_id: int = 1
 
     def assign(self, sightings: Sightings, now: float, sensors: Sensors | None = None) -> Assignment:
-        """The global id of each stacked user (-1 for users who are not yet confirmed people: the merge
-        follows them but leaves them out of its output), and the people out of sight for less than
+        """The global id of each stacked user and whether they are confirmed people (the merge follows the
+        others but leaves them out of its output), and the people out of sight for less than
         ``lost_after_s`` (``hidden_keep_s`` while hidden). sensors: each view's sensor (None: none known)."""
         self._forget(now)
         centres = body_centres(sightings.positions, sightings.position_confidence)
@@ -397,8 +397,7 @@ class IdentityTracker:
         confirmed = people["confirmed"] | (people["hits"] >= self.params.confirm_after)
         people["confirmed"] |= confirmed
         unseen, predicted, hidden = self._out_of_sight(confirmed, sightings, centres, sensors, now)
-        return Assignment(np.where(confirmed[rows], ids, -1), unseen, predicted, hidden,
-                          np.where(confirmed[rows], -1, ids))
+        return Assignment(ids, confirmed[rows], unseen, predicted, hidden)
 
     def _out_of_sight(
         self, confirmed: np.ndarray, sightings: Sightings, centres: np.ndarray, sensors: Sensors | None, now: float

@@ -207,11 +207,8 @@ class Node:
         sightings = Sightings.of_frames(frames)
         sensors = self._sensor_rows(sightings.cells)
         answer = self.identities.assign(sightings, now, sensors.sensors)
-        # People not yet confirmed are merged but not output: a strategy's filters and decisions then have a
-        # frame's history behind them at the first frame it shows (where someone walks, which a mirror
-        # decision goes by).
-        ids = np.where(answer.ids >= 0, answer.ids, answer.tentative)
-        people = _distinct(np.concatenate((ids[ids >= 0], self._still_here(answer, silent, now))))
+        ids = answer.ids
+        people = _distinct(np.concatenate((ids, self._still_here(answer, silent, now))))
         if people.size == 0:
             self._pairs = (people, (), np.zeros((0, 0), np.int64))
             return Frame.empty(self.name, as_of, self._sequence)
@@ -220,9 +217,11 @@ class Node:
         self._remember_cells(views, answer.unseen, now)
         m = self.strategy(views)
         placed = m.position_confidence.max(axis=1) > 0
-        tentative = answer.tentative[answer.tentative >= 0]
-        if tentative.size:
-            placed &= ~_members(people, tentative)
+        # People not yet confirmed are merged but not output: a strategy's filters and decisions then have a
+        # frame's history behind them at the first frame it shows (where someone walks, which a mirror
+        # decision goes by).
+        if not answer.confirmed.all():
+            placed &= ~_members(people, ids[~answer.confirmed])
         if not placed.any():
             return Frame.empty(self.name, as_of, self._sequence)
         if placed.all():
