@@ -260,14 +260,13 @@ class Node:
 
     def _gather(self, sightings: Sightings, ids: np.ndarray, people: np.ndarray, sensors: _SensorRows,
                 as_of: float) -> Views:
-        """Arrange the sighted users as (people, views, joints, ...) with confidence 0 where unseen;
-        sensors: :meth:`_sensor_rows` of the views; as_of: the merge's time."""
+        """Arrange the sighted users (ids: the person each is) as (people, views, joints, ...) with
+        confidence 0 where unseen; sensors: :meth:`_sensor_rows` of the views; as_of: the merge's time."""
         n_people, n_views = people.size, sightings.n_views
-        seen = np.flatnonzero(ids >= 0)
         # The user in each (person, view) place, -1 for none: the tracker matches a person at most once per
         # view, so no two users share a place.
         user = np.full((n_people, n_views), -1, dtype=np.intp)
-        user[np.searchsorted(people, ids[seen]), sightings.view[seen]] = seen
+        user[np.searchsorted(people, ids), sightings.view] = np.arange(ids.size)
         shape = (n_people, n_views, sightings.positions.shape[1])
         positions, rotations = np.empty((*shape, 3)), np.empty((*shape, 4))
         pconf, rconf, weights = np.empty(shape), np.empty(shape), np.empty(shape)

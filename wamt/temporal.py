@@ -141,7 +141,7 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             # somewhere new, or relabelled (the joint lies where its mirror joint was predicted). A limb's
             # joint far off a body otherwise where predicted, and not where its mirror was, is a tracker's
             # bad guess (an inferred knee a metre out): the track goes on as predicted.
-            correct = seen and math.sqrt(rx * rx + ry * ry + rz * rz) <= RESET_M
+            correct = seen and residual[j] <= RESET_M
             m = MIRROR[j]
             ox = mx - (position[p, m, 0] + velocity[p, m, 0] * step)
             oy = my - (position[p, m, 1] + velocity[p, m, 1] * step)
