@@ -1,4 +1,5 @@
-"""Calibration refinement: a cell that is a little off is brought onto the reference cell."""
+"""Calibration refinement: a cell that is a little off is brought onto the reference cell, or onto cells
+brought onto it already."""
 
 from __future__ import annotations
 
@@ -16,6 +17,25 @@ def points(rng: np.random.Generator, n_people: int = 1) -> np.ndarray:
     return centre + rng.normal(scale=[0.25, 0.45, 0.12], size=(n_people, 1, 24, 3))
 
 
+def merge(refiner: CalibrationRefiner, views: np.ndarray, cells: tuple[str, ...], seen: np.ndarray | None = None):
+    """One merge's use of the refiner, as the fusion makes it: correct the views, learn from both."""
+    seen = np.ones(views.shape[:3], dtype=bool) if seen is None else seen
+    corrected = refiner.correct(views, cells)
+    refiner.learn(views, corrected, seen, cells)
+    return corrected
+
+
+def seen_by(cells: list[bool], views: np.ndarray) -> np.ndarray:
+    """(people, views, joints): every joint seen by the views flagged, none by the others."""
+    return np.broadcast_to(np.array(cells)[None, :, None], views.shape[:3])
+
+
+def rigid(degrees: float, shift: list[float]):
+    """A calibration error: points (..., 3) -> turned about the vertical and shifted."""
+    turn = quaternion.to_matrix(quaternion.from_axis_angle(UP, np.radians(degrees)))
+    return lambda p: p @ turn.T + np.array(shift)
+
+
 def test_a_cell_off_by_a_rigid_error_is_corrected_onto_the_reference():
     rng = np.random.default_rng(1)
     turn = quaternion.to_matrix(quaternion.from_axis_angle(UP, np.radians(2.0)))
@@ -26,7 +46,7 @@ def test_a_cell_off_by_a_rigid_error_is_corrected_onto_the_reference():
         seen_by_cell = truth @ turn.T + shift + rng.normal(scale=0.02, size=truth.shape)
         reference = truth + rng.normal(scale=0.02, size=truth.shape)
         views = np.concatenate([reference, seen_by_cell], axis=1)
-        refiner.learn(views, np.ones(views.shape[:3], dtype=bool), ("master", "other"))
+        merge(refiner, views, ("master", "other"))
     truth = points(rng)
     corrected = refiner.correct(np.concatenate([truth, truth @ turn.T + shift], axis=1), ("master", "other"))
     np.testing.assert_allclose(corrected[:, :1], truth)
@@ -38,7 +58,7 @@ def test_nothing_is_corrected_before_enough_joints_were_seen_together():
     refiner = CalibrationRefiner(frozenset({"master"}))
     truth = points(rng)
     views = np.concatenate([truth, truth + 0.1], axis=1)
-    refiner.learn(views, np.ones(views.shape[:3], dtype=bool), ("master", "other"))
+    merge(refiner, views, ("master", "other"))
     np.testing.assert_array_equal(refiner.correct(views, ("master", "other")), views)
 
 
@@ -48,7 +68,7 @@ def test_a_shift_too_large_for_a_calibration_error_is_not_applied():
     for _ in range(60):
         truth = points(rng)
         views = np.concatenate([truth, truth + [1.5, 0.0, 0.0]], axis=1)
-        refiner.learn(views, np.ones(views.shape[:3], dtype=bool), ("master", "other"))
+        merge(refiner, views, ("master", "other"))
     np.testing.assert_array_equal(refiner.correct(views, ("master", "other")), views)
 
 
@@ -58,5 +78,36 @@ def test_without_a_reference_view_nothing_is_learned():
     for _ in range(60):
         truth = points(rng)
         views = np.concatenate([truth, truth + 0.05], axis=1)
-        refiner.learn(views, np.ones(views.shape[:3], dtype=bool), ("a", "b"))
+        merge(refiner, views, ("a", "b"))
     np.testing.assert_array_equal(refiner.correct(views, ("a", "b")), views)
+
+
+def test_a_cell_that_never_shares_a_person_with_the_reference_is_corrected_through_one_that_does():
+    rng = np.random.default_rng(5)
+    near, far = rigid(1.5, [0.02, 0.0, -0.02]), rigid(-3.0, [-0.03, 0.01, 0.02])
+    cells = ("master", "near", "far")
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    for k in range(400):
+        truth = points(rng)
+        # People walk where the master and the near cell see them, or where the near and the far cell do.
+        by = [True, True, False] if k % 2 == 0 else [False, True, True]
+        views = np.concatenate([truth, near(truth), far(truth)], axis=1)
+        views += rng.normal(scale=0.02, size=views.shape)
+        merge(refiner, views, cells, seen_by(by, views))
+    truth = points(rng)
+    corrected = refiner.correct(np.concatenate([truth, near(truth), far(truth)], axis=1), cells)
+    assert np.abs(far(truth) - truth).max() > 0.1
+    assert np.abs(corrected[:, 2] - truth).max() < 0.02
+    assert np.abs(corrected[:, 1] - truth).max() < 0.015
+
+
+def test_a_cell_with_no_path_to_the_reference_is_left_as_it_is():
+    rng = np.random.default_rng(6)
+    a, b = rigid(1.0, [0.02, 0.0, 0.0]), rigid(-2.0, [0.0, 0.0, 0.03])
+    cells = ("master", "a", "b")
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    for _ in range(200):
+        truth = points(rng)
+        views = np.concatenate([truth, a(truth), b(truth)], axis=1)
+        merge(refiner, views, cells, seen_by([False, True, True], views))
+    np.testing.assert_array_equal(refiner.correct(views, cells), views)

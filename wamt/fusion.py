@@ -198,8 +198,10 @@ class WamtFusion:
             rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)
         if self._refiner is not None:
             as_given = pos.transpose(1, 2, 3, 0)
-            self._refiner.learn(as_given, pconf >= 1.0, views.view_cells)
-            self._refiner.correct(as_given, views.view_cells, out=as_given)
+            corrected = self._refiner.correct(as_given, views.view_cells)
+            self._refiner.learn(as_given, corrected, pconf >= 1.0, views.view_cells)
+            if corrected is not as_given:
+                as_given[...] = corrected
         joints = fuse_joints(views, pos, rotations, pconf, rconf, velocity, predicted, now,
                              time_align=s.time_align, quality_weights=s.quality_weights,
                              reject_outliers=s.reject_outliers, outlier_sigmas=s.outlier_sigmas)

@@ -1,7 +1,9 @@
 """Calibration refinement from the people themselves: a cell whose calibration is a little off sees
 everyone a little off, the same way, all the time; the reference cell (the master) sees them where
 the world says they are. Over many joints of many frames, the rigid motion that brings a cell's
-views onto the reference's views of the same joints is its calibration error, and is undone.
+views onto the reference's views of the same joints is its calibration error, and is undone. A cell
+corrected so vouches for where people are as the reference does: a cell that never shares a person with the
+reference learns from the cells that do, as its calibration was reached through them.
 
 Every cell the refiner has met has a slot in a few arrays, so that a merge learns from all its views and
 corrects them in a few array operations.
@@ -25,33 +27,40 @@ _MAX_TURN_RAD = np.radians(8.0)
 _SOLVE_EVERY = 10
 # Correspondences one merge needs from a cell to count.
 _MIN_JOINTS = 6
+# How many cells away from the reference a correction may be learned: a cell that shares people with the
+# reference learns from it (one hop), one that shares them only with such cells from those (two), and so on.
+HOPS = 3
 
 
 @dataclass
 class _Slots:
-    """Per cell (by slot): exponentially forgotten sums over correspondences p (cell) -> q (reference),
-    world metres: weight (cells,), p and q (cells, 3), pq (cells, 3, 3); merges since the last solve; and
-    the correction in force: rotation (cells, 3, 3), shift (cells, 3), corrected (cells,)."""
+    """Per cell (by slot), and per hop count (hops, cells, ...): exponentially forgotten sums over
+    correspondences p (the cell) -> q (cells that many hops less one from the reference), world metres:
+    weight (hops, cells), p and q (hops, cells, 3), pq (hops, cells, 3, 3); merges since the last solve; and
+    the correction in force: rotation (cells, 3, 3), shift (cells, 3), corrected (cells,), and over how many
+    hops it was learned (cells,)."""
 
-    weight: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    p: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    pq: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    weight: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0)))
+    p: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3)))
+    q: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3)))
+    pq: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3, 3)))
     since_solved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     rotation: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     shift: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     corrected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    hops: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def grow(self, n: int) -> None:
         """Add n slots: nothing learned, no correction."""
-        self.weight = np.concatenate((self.weight, np.zeros(n)))
-        self.p = np.concatenate((self.p, np.zeros((n, 3))))
-        self.q = np.concatenate((self.q, np.zeros((n, 3))))
-        self.pq = np.concatenate((self.pq, np.zeros((n, 3, 3))))
+        self.weight = np.concatenate((self.weight, np.zeros((HOPS, n))), axis=1)
+        self.p = np.concatenate((self.p, np.zeros((HOPS, n, 3))), axis=1)
+        self.q = np.concatenate((self.q, np.zeros((HOPS, n, 3))), axis=1)
+        self.pq = np.concatenate((self.pq, np.zeros((HOPS, n, 3, 3))), axis=1)
         self.since_solved = np.concatenate((self.since_solved, np.zeros(n, dtype=np.int64)))
         self.rotation = np.concatenate((self.rotation, np.tile(np.eye(3), (n, 1, 1))))
         self.shift = np.concatenate((self.shift, np.zeros((n, 3))))
         self.corrected = np.concatenate((self.corrected, np.zeros(n, dtype=bool)))
+        self.hops = np.concatenate((self.hops, np.full(n, HOPS + 1, dtype=np.int64)))
 
 
 @dataclass
@@ -85,43 +94,63 @@ class CalibrationRefiner:
             _by_axis(out)[:, :, corrected] = turned.reshape(points.shape).transpose(1, 2, 0, 3)
         return out
 
-    def learn(self, positions: np.ndarray, seen: np.ndarray, cells: tuple[str, ...]) -> None:
-        """Take this merge's correspondences: joints seen (people, views, joints) by a cell and a
-        reference cell at once; ``positions`` as the cells report them, before any correction."""
+    def learn(
+        self, positions: np.ndarray, corrected: np.ndarray, seen: np.ndarray, cells: tuple[str, ...]
+    ) -> None:
+        """Take this merge's correspondences: joints seen (people, views, joints) by a cell and by cells
+        nearer the reference (the reference cells themselves, or cells corrected over fewer hops), the first
+        as the cell reports them (``positions``), the others with their corrections in force
+        (``corrected``)."""
         slots, is_reference = self._of(cells)
-        if not is_reference.any():
+        s = self._slots
+        # Each view's hops from the reference: 0 for a reference cell, more than HOPS for one not corrected.
+        hops = np.where(is_reference, 0, np.where(s.corrected[slots], s.hops[slots], HOPS + 1))
+        learning = np.zeros(slots.size, dtype=bool)
+        for hop in range(HOPS):
+            anchors, learners = hops == hop, hops > hop
+            if anchors.any() and learners.any():
+                learning |= self._take(positions, corrected, seen, slots, anchors, learners, hop)
+        if not learning.any():
             return
-        by_reference = seen[:, is_reference]
-        count = by_reference.sum(axis=1)
-        ref_seen = count > 0
-        if not ref_seen.any():
-            return
+        slot = slots[learning]
+        s.since_solved[slot] += 1
+        # A calibration error changes slowly: solving every few merges follows it well enough. Over the fewest
+        # hops that have seen enough: each hop adds the error left in the cells it goes through.
+        enough = s.weight[:, slot] >= _MIN_SAMPLES  # (hops, k)
+        due = enough.any(axis=0) & (s.since_solved[slot] >= _SOLVE_EVERY)
+        if due.any():
+            s.since_solved[slot[due]] = 0
+            self._solve(slot[due], enough[:, due].argmax(axis=0))
+
+    def _take(self, positions: np.ndarray, corrected: np.ndarray, seen: np.ndarray, slots: np.ndarray,
+              anchors: np.ndarray, learners: np.ndarray, hop: int) -> np.ndarray:
+        """Add the correspondences of the ``learners`` views (views,) with the mean of the ``anchors`` views
+        seeing the same joints to the sums of ``hop``; (views,) which views learned."""
+        by_anchor = seen & anchors[None, :, None]
+        count = by_anchor.sum(axis=1)
+        anchored = count > 0
+        if not anchored.any():
+            return np.zeros(slots.size, dtype=bool)
         xyz = _by_axis(positions)
-        ref_pos = np.where(by_reference, xyz[:, :, is_reference], 0.0).sum(axis=2) / np.maximum(count, 1)
-        both = seen & ref_seen[:, None] & ~is_reference[:, None]
+        anchor_pos = np.where(by_anchor, _by_axis(corrected), 0.0).sum(axis=2) / np.maximum(count, 1)
+        both = seen & anchored[:, None] & learners[None, :, None]
         # Per view, a matrix over people x joints of its correspondences (zero where there is none): the
-        # cell's points and a one; times the reference's points and a one, it holds all sums at once.
+        # cell's points and a one; times the anchors' points and a one, it holds all sums at once.
         n_people, n_views, n_joints = both.shape
         cell = np.empty((n_views, 4, n_people, n_joints))
         cell[:, :3] = np.where(both, xyz, 0.0).transpose(2, 0, 1, 3)
         cell[:, 3] = both.transpose(1, 0, 2)
         reference = np.ones((n_people * n_joints, 4))
-        reference[:, :3] = ref_pos.reshape(3, -1).T
+        reference[:, :3] = anchor_pos.reshape(3, -1).T
         sums = cell.reshape(n_views, 4, -1) @ reference
         learning = sums[:, 3, 3] >= _MIN_JOINTS
-        if not learning.any():
-            return
-        s, slot, sums = self._slots, slots[learning], sums[learning]
-        s.weight[slot] = _FORGET * s.weight[slot] + sums[:, 3, 3]
-        s.p[slot] = _FORGET * s.p[slot] + sums[:, :3, 3]
-        s.q[slot] = _FORGET * s.q[slot] + sums[:, 3, :3]
-        s.pq[slot] = _FORGET * s.pq[slot] + sums[:, :3, :3]
-        s.since_solved[slot] += 1
-        # A calibration error changes slowly: solving every few merges follows it well enough.
-        due = slot[(s.weight[slot] >= _MIN_SAMPLES) & (s.since_solved[slot] >= _SOLVE_EVERY)]
-        if due.size:
-            s.since_solved[due] = 0
-            self._solve(due)
+        if learning.any():
+            s, slot, sums = self._slots, slots[learning], sums[learning]
+            s.weight[hop, slot] = _FORGET * s.weight[hop, slot] + sums[:, 3, 3]
+            s.p[hop, slot] = _FORGET * s.p[hop, slot] + sums[:, :3, 3]
+            s.q[hop, slot] = _FORGET * s.q[hop, slot] + sums[:, 3, :3]
+            s.pq[hop, slot] = _FORGET * s.pq[hop, slot] + sums[:, :3, :3]
+        return learning
 
     def _of(self, cells: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """(views,) each cell's slot (new cells get one), and whether it is a reference cell."""
@@ -135,12 +164,12 @@ class CalibrationRefiner:
             self._is_reference = np.array([c in self.reference for c in cells], dtype=bool)
         return self._cell_slots, self._is_reference
 
-    def _solve(self, slot: np.ndarray) -> None:
-        # Kabsch: the rotation best taking the cell's centred points onto the reference's.
+    def _solve(self, slot: np.ndarray, hop: np.ndarray) -> None:
+        # Kabsch: the rotation best taking the cell's centred points onto the anchors', from the sums of hop.
         s = self._slots
-        weight = s.weight[slot][:, None]
-        p_mean, q_mean = s.p[slot] / weight, s.q[slot] / weight
-        covariance = s.pq[slot] / weight[..., None] - p_mean[:, :, None] * q_mean[:, None, :]
+        weight = s.weight[hop, slot][:, None]
+        p_mean, q_mean = s.p[hop, slot] / weight, s.q[hop, slot] / weight
+        covariance = s.pq[hop, slot] / weight[..., None] - p_mean[:, :, None] * q_mean[:, None, :]
         u, _, vt = np.linalg.svd(covariance)
         v, ut = vt.transpose(0, 2, 1), u.transpose(0, 2, 1)
         flip = np.ones((slot.size, 3))
@@ -150,6 +179,7 @@ class CalibrationRefiner:
         turn = np.arccos(np.clip((np.trace(rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
         ok = (turn <= _MAX_TURN_RAD) & (np.linalg.norm(q_mean - p_mean, axis=-1) <= _MAX_SHIFT_M)
         s.rotation[slot[ok]], s.shift[slot[ok]], s.corrected[slot[ok]] = rotation[ok], shift[ok], True
+        s.hops[slot[ok]] = hop[ok] + 1
 
 
 def _by_axis(positions: np.ndarray) -> np.ndarray:
