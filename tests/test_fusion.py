@@ -13,7 +13,7 @@ import pytest
 from wamt import quaternion
 from wamt.errors import ConfigError
 from wamt.evaluation import evaluate
-from wamt.fusion import FusionSettings, WamtFusion
+from wamt.fusion import FusionSettings, WamtFusion, _unless_turning
 from wamt.joints import MIRROR, N_JOINTS, PARENTS, REST_OFFSETS_M, joint_index
 from wamt.merge import Views
 from wamt.metrics import score
@@ -255,6 +255,18 @@ def test_a_view_taking_over_from_one_that_never_settled_goes_by_its_own_cues():
     fusion(views([truth[MIRROR]], sensors, conf=no_feet, t=0.0, local_ids=[[1]]))
     fused = fusion(views([truth[MIRROR]], sensors, t=1 / 30, local_ids=[[2]]))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.05
+
+
+def test_where_someone_walked_says_nothing_of_where_they_face_while_they_turn():
+    # Smoothed velocities of three walkers, and their waists' filtered ones this merge: one walks on, one
+    # turns round (its waist already goes the other way), one turns a corner by 90 degrees.
+    smoothed = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.2]])
+    waist = np.array([[1.1, 0.1, 0.1], [-0.8, 0.0, 0.2], [1.2, 0.0, 0.0]])
+    walk = _unless_turning(smoothed, waist)
+    np.testing.assert_array_equal(walk[0], smoothed[0])
+    np.testing.assert_array_equal(walk[1:], 0.0)
+    # A waist hardly moving (someone stopping) is no turn.
+    np.testing.assert_array_equal(_unless_turning(smoothed[:1], np.array([[-0.2, 0.0, 0.0]])), smoothed[:1])
 
 
 @pytest.mark.parametrize("aside_deg", [0.0, 63.0])

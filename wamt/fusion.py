@@ -119,6 +119,9 @@ _RELAX_S = 0.1
 _WALKING_M_S = 1.0
 # How fast a person no view holds slows down.
 _COAST_S = 0.5
+# A waist going this much off the smoothed velocity, this fast (a walk, not a stop's shuffle), is turning.
+_TURNING_DEG = 60.0
+_TURNING_M_S = 0.4
 # How long out of the merge a person's pose and velocity still tell where they face: a walker turns round in
 # under a second, so after a quarter of one they may face a good way off.
 _TURN_MEMORY_S = 0.25
@@ -194,7 +197,8 @@ class WamtFusion:
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
         # A node below sends its people unmirrored already (no sensor model stands behind its views).
         if s.unmirror and np.isfinite(views.noise_m).any():
-            mirrored = self._mirror(views, pos, velocity, predicted, now)
+            walk = _unless_turning(velocity, np.where(back[:, None], velocity, tracks.velocity[:, _WAIST]))
+            mirrored = self._mirror(views, pos, walk, predicted, now)
             rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)
         if self._refiner is not None:
             as_given = pos.transpose(1, 2, 3, 0)
@@ -386,6 +390,15 @@ def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     """(P, J) bool: the joints some view holds and only the ``views`` (V,) hold; confidence (P, V, J)."""
     held = confidence > 0
     return held.any(axis=1) & ~(held & ~views[None, :, None]).any(axis=1)
+
+
+def _unless_turning(velocity_m_s: np.ndarray, waist_m_s: np.ndarray) -> np.ndarray:
+    """(P, 3) the smoothed velocities, zero for people whose waist's filtered velocity (P, 3) points more than
+    _TURNING_DEG away from it: they are turning, and where they walked no longer tells where they face."""
+    smoothed, waist = velocity_m_s[:, ::2], np.nan_to_num(waist_m_s[:, ::2])  # along the floor
+    smoothed_speed, waist_speed = np.linalg.norm(smoothed, axis=-1), np.linalg.norm(waist, axis=-1)
+    apart = (smoothed * waist).sum(axis=-1) < math.cos(math.radians(_TURNING_DEG)) * smoothed_speed * waist_speed
+    return np.where(((waist_speed > _TURNING_M_S) & apart)[:, None], 0.0, velocity_m_s)
 
 
 def _followed(velocity_m_s: np.ndarray, followed: np.ndarray, tracks: Tracks) -> np.ndarray:

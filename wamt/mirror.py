@@ -185,7 +185,9 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         else:
             decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
         score[r], was_mirrored[r], last_s[r] = new_score, decided, now
-        merges[r] = _SETTLE_MERGES if taking_over else count + 1
+        # A take-over the cues leave in doubt (the pose kept may face the old way of someone turning) is not
+        # settled at once: its score stays quick to follow the next frames' cues.
+        merges[r] = _SETTLE_MERGES if taking_over and abs(evidence) > _FLIP_SCORE else count + 1
         for i in range(SIDED.size):
             joint = SIDED[i]
             for axis in range(3):
