@@ -51,9 +51,9 @@ def run(tracker: IdentityTracker, steps) -> list[list[np.ndarray]]:
     return [assign(tracker, t, frames) for t, frames in steps]
 
 
-@pytest.mark.parametrize(("clear", "reported"), [(0.5, [[-1], [-1], [1], [1]]), (0.7, [[1], [1], [1], [1]])])
+@pytest.mark.parametrize(("clear", "reported"), [(0.4, [[-1], [-1], [1], [1]]), (0.5, [[1], [1], [1], [1]])])
 def test_people_are_reported_once_confirmed_or_at_once_when_seen_clearly(clear, reported):
-    """Half the body inferred: confirmed after three merges; 70 % tracked: no flicker, reported at once."""
+    """Most of the body inferred: confirmed after three merges; half tracked: no flicker, reported at once."""
     tracker = IdentityTracker(IdentityParams(confirm_after=3))
     out = run(tracker, [(k * DT, [frame("a", k * DT, {7: (0.0, 2.0)}, clear)]) for k in range(4)])
     assert [ids[0].tolist() for ids in out] == reported
@@ -107,10 +107,10 @@ def test_someone_who_leaves_and_comes_back_nearby_gets_their_id_again():
 
 
 def test_someone_back_after_being_lost_is_reported_at_once_under_their_old_id():
-    # A known person found again is no flicker, even half inferred; a newcomer so is not reported at once.
-    out = gone_and_back(30, (0.4, 2.0), clear=0.5)
+    # A known person found again is no flicker, even mostly inferred; a newcomer so is not reported at once.
+    out = gone_and_back(30, (0.4, 2.0), clear=0.4)
     assert [ids[0].tolist() for ids in out[-5:]] == [[1]] * 5
-    out = gone_and_back(30, (3.0, 2.0), clear=0.5)
+    out = gone_and_back(30, (3.0, 2.0), clear=0.4)
     assert out[-5][0].tolist() == [-1] and out[-4][0].tolist() not in ([-1], [1])
     # Unseen for a moment only (not lost), they are reported at once.
     out = gone_and_back(5, (0.1, 2.0))

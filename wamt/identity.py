@@ -50,7 +50,7 @@ class IdentityParams:
     # One merge's flicker is nobody, new or found again; from the second merge on, a person is reported.
     # A body a tracker sees this share of clearly (not inferred) is no flicker: reported at once.
     confirm_after: int = 2
-    confirm_clear_share: float = 0.6
+    confirm_clear_share: float = 0.5
     lost_after_s: float = 0.5
     reidentify_m: float = 1.5
     search_speed_m_s: float = 1.5
