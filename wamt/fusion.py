@@ -197,6 +197,7 @@ class WamtFusion:
         rotations, pconf, rconf = views.rotations, views.position_confidence, views.rotation_confidence
         # A node below sends its people unmirrored already (no sensor model stands behind its views).
         if s.unmirror and np.isfinite(views.noise_m).any():
+            # Someone back after a gap is not judged turning: their filtered velocity is from before it.
             walk = _unless_turning(velocity, np.where(back[:, None], velocity, tracks.velocity[:, _WAIST]))
             mirrored = self._mirror(views, pos, walk, predicted, now)
             rotations, pconf, rconf = _unmirror(mirrored, pos, rotations, pconf, rconf)

@@ -29,7 +29,7 @@ _SOLVE_EVERY = 10
 _MIN_JOINTS = 6
 # How many cells away from the reference a correction may be learned: a cell that shares people with the
 # reference learns from it (one hop), one that shares them only with such cells from those (two), and so on.
-HOPS = 3
+_HOPS = 3
 
 
 @dataclass
@@ -37,30 +37,28 @@ class _Slots:
     """Per cell (by slot), and per hop count (hops, cells, ...): exponentially forgotten sums over
     correspondences p (the cell) -> q (cells that many hops less one from the reference), world metres:
     weight (hops, cells), p and q (hops, cells, 3), pq (hops, cells, 3, 3); merges since the last solve; and
-    the correction in force: rotation (cells, 3, 3), shift (cells, 3), corrected (cells,), and over how many
-    hops it was learned (cells,)."""
+    the correction in force: rotation (cells, 3, 3), shift (cells, 3), and over how many hops it was learned
+    (cells,), more than _HOPS for a cell not corrected."""
 
-    weight: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0)))
-    p: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3)))
-    q: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3)))
-    pq: np.ndarray = field(default_factory=lambda: np.zeros((HOPS, 0, 3, 3)))
+    weight: np.ndarray = field(default_factory=lambda: np.zeros((_HOPS, 0)))
+    p: np.ndarray = field(default_factory=lambda: np.zeros((_HOPS, 0, 3)))
+    q: np.ndarray = field(default_factory=lambda: np.zeros((_HOPS, 0, 3)))
+    pq: np.ndarray = field(default_factory=lambda: np.zeros((_HOPS, 0, 3, 3)))
     since_solved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     rotation: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     shift: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    corrected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     hops: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def grow(self, n: int) -> None:
         """Add n slots: nothing learned, no correction."""
-        self.weight = np.concatenate((self.weight, np.zeros((HOPS, n))), axis=1)
-        self.p = np.concatenate((self.p, np.zeros((HOPS, n, 3))), axis=1)
-        self.q = np.concatenate((self.q, np.zeros((HOPS, n, 3))), axis=1)
-        self.pq = np.concatenate((self.pq, np.zeros((HOPS, n, 3, 3))), axis=1)
+        self.weight = np.concatenate((self.weight, np.zeros((_HOPS, n))), axis=1)
+        self.p = np.concatenate((self.p, np.zeros((_HOPS, n, 3))), axis=1)
+        self.q = np.concatenate((self.q, np.zeros((_HOPS, n, 3))), axis=1)
+        self.pq = np.concatenate((self.pq, np.zeros((_HOPS, n, 3, 3))), axis=1)
         self.since_solved = np.concatenate((self.since_solved, np.zeros(n, dtype=np.int64)))
         self.rotation = np.concatenate((self.rotation, np.tile(np.eye(3), (n, 1, 1))))
         self.shift = np.concatenate((self.shift, np.zeros((n, 3))))
-        self.corrected = np.concatenate((self.corrected, np.zeros(n, dtype=bool)))
-        self.hops = np.concatenate((self.hops, np.full(n, HOPS + 1, dtype=np.int64)))
+        self.hops = np.concatenate((self.hops, np.full(n, _HOPS + 1, dtype=np.int64)))
 
 
 @dataclass
@@ -80,7 +78,7 @@ class CalibrationRefiner:
         """Views' positions (people, views, joints, 3) with every learned correction applied: in ``out``
         if given (which may be positions itself), else in a copy, or positions itself if nothing applies."""
         slots, _ = self._of(cells)
-        corrected = np.flatnonzero(self._slots.corrected[slots])
+        corrected = np.flatnonzero(self._slots.hops[slots] <= _HOPS)
         if out is None:
             out = positions.copy() if corrected.size else positions
         elif out is not positions:
@@ -103,10 +101,10 @@ class CalibrationRefiner:
         (``corrected``)."""
         slots, is_reference = self._of(cells)
         s = self._slots
-        # Each view's hops from the reference: 0 for a reference cell, more than HOPS for one not corrected.
-        hops = np.where(is_reference, 0, np.where(s.corrected[slots], s.hops[slots], HOPS + 1))
+        # Each view's hops from the reference: 0 for a reference cell, more than _HOPS for one not corrected.
+        hops = np.where(is_reference, 0, s.hops[slots])
         learning = np.zeros(slots.size, dtype=bool)
-        for hop in range(HOPS):
+        for hop in range(_HOPS):
             anchors, learners = hops == hop, hops > hop
             if anchors.any() and learners.any():
                 learning |= self._take(positions, corrected, seen, slots, anchors, learners, hop)
@@ -178,8 +176,7 @@ class CalibrationRefiner:
         shift = q_mean - np.einsum("nkl,nl->nk", rotation, p_mean)
         turn = np.arccos(np.clip((np.trace(rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
         ok = (turn <= _MAX_TURN_RAD) & (np.linalg.norm(q_mean - p_mean, axis=-1) <= _MAX_SHIFT_M)
-        s.rotation[slot[ok]], s.shift[slot[ok]], s.corrected[slot[ok]] = rotation[ok], shift[ok], True
-        s.hops[slot[ok]] = hop[ok] + 1
+        s.rotation[slot[ok]], s.shift[slot[ok]], s.hops[slot[ok]] = rotation[ok], shift[ok], hop[ok] + 1
 
 
 def _by_axis(positions: np.ndarray) -> np.ndarray:
