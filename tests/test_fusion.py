@@ -650,6 +650,24 @@ def test_a_person_no_view_holds_moves_as_one_body_and_relaxes_to_a_symmetric_sta
     assert ahead_before > 0.2 and abs(ahead_after) < 0.25 * ahead_before
 
 
+def test_a_walker_no_view_holds_relaxes_with_the_feet_under_the_hips():
+    # A walker puts each foot down near the midline; relaxed to a stance, the feet stand under the hips,
+    # as someone standing does, on the sides the labels give them.
+    legs = {side: [joint_index(f"{side}_{j}") for j in ("knee", "ankle", "foot")] for side in ("left", "right")}
+    left_hip, right_hip = joint_index("left_hip"), joint_index("right_hip")
+    fusion = WamtFusion(plain(filter="kalman"))
+    speed = np.array([0.0, 0.0, -1.0])  # walking towards -Z, facing it
+    for k in range(45):
+        pose = standing(waist=(0.0, 1.0, 4.0)) + speed * k / 30
+        pose[legs["left"] + legs["right"], 0] = pose[WAIST, 0]
+        last = fusion(views([pose], [[0.0, 1.0, 0.0]], t=k / 30))
+    for k in range(45, 57):
+        gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+    assert np.abs(last.positions[0, legs["left"], 0] - last.positions[0, WAIST, 0]).max() < 0.02
+    for side, hip in (("left", left_hip), ("right", right_hip)):
+        np.testing.assert_allclose(gone.positions[0, legs[side], 0], gone.positions[0, hip, 0], atol=0.02)
+
+
 def test_someone_standing_whom_no_view_holds_for_a_moment_keeps_their_pose():
     pose = standing()
     pose[LEFT_HAND] += [0.0, 0.4, 0.1]  # a raised hand: nothing symmetric about it

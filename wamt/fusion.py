@@ -54,6 +54,9 @@ _HALF_TURN = quaternion.from_axis_angle(_UP, math.pi)
 _LEFT = np.array([joint_index(n) for n in ("left_hip", "left_shoulder")])
 _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _WAIST = joint_index("waist")
+_LH, _RH = joint_index("left_hip"), joint_index("right_hip")
+_LEG_JOINTS = np.array([joint_index(f"{s}_{j}") for s in ("left", "right") for j in ("knee", "ankle", "foot")])
+_LEG_SIDE = np.array([1.0] * 3 + [-1.0] * 3)
 _BONE_CHILD = np.flatnonzero(PARENTS >= 0)
 _BONE_PARENT = PARENTS[_BONE_CHILD]
 _MAX_SPEED_M_S = 4.0
@@ -313,9 +316,9 @@ class WamtFusion:
 
 def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks:
     """The tracks with the ``unseen`` people (P,), of whom no view holds a joint, moving as one body with
-    their waist, their limbs relaxing towards a stance symmetric about the body's midplane: what a walker
-    whose gait phase is no longer known most likely looks like (fully at a walking pace, not at all
-    standing). Each joint's own velocity would turn and stretch the body within a few frames."""
+    their waist, their limbs relaxing towards a stance symmetric about the body's midplane, feet under the
+    hips: what a walker whose gait phase is no longer known most likely looks like (fully at a walking pace,
+    not at all standing). Each joint's own velocity would turn and stretch the body within a few frames."""
     position, velocity = tracks.position.copy(), tracks.velocity.copy()
     offsets = position[unseen] - position[unseen, _WAIST:_WAIST + 1]
     # The body's left-right axis along the floor, from its hips and shoulders.
@@ -325,6 +328,12 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks
     mirrored = offsets[:, MIRROR]
     mirrored -= 2.0 * (mirrored * across[:, None]).sum(axis=-1, keepdims=True) * across[:, None]
     target = 0.5 * (offsets + mirrored)
+    # Feet under the hips, as someone standing has them: a stride's average would put them on the midline,
+    # where a leg told from its mirror by centimetres is as likely labelled either way.
+    hip_half = 0.5 * np.abs(((offsets[:, _LH] - offsets[:, _RH]) * across).sum(axis=-1))  # (k,)
+    lateral = (target[:, _LEG_JOINTS] * across[:, None]).sum(axis=-1)  # (k, legs)
+    wanted = _LEG_SIDE * np.maximum(_LEG_SIDE * lateral, hip_half[:, None])
+    target[:, _LEG_JOINTS] += (wanted - lateral)[..., None] * across[:, None]
     target = np.where(np.isfinite(target), target, offsets)
     # Only a moving body's limbs swing through phases no longer known: someone standing keeps their pose,
     # unless out of sight for long enough to have turned round, which would swap their left and right.
