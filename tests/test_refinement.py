@@ -111,3 +111,24 @@ def test_a_cell_with_no_path_to_the_reference_is_left_as_it_is():
         views = np.concatenate([truth, a(truth), b(truth)], axis=1)
         merge(refiner, views, cells, seen_by([False, True, True], views))
     np.testing.assert_array_equal(refiner.correct(views, cells), views)
+
+
+def test_a_cell_seeing_people_no_anchor_sees_is_reported_once(caplog):
+    rng = np.random.default_rng(7)
+    cells = ("master", "a", "b")
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    truth = points(rng)
+    views = np.concatenate([truth, truth, truth], axis=1)
+    with caplog.at_level("WARNING", logger="wamt.refinement"):
+        for _ in range(1000):
+            merge(refiner, views, cells, seen_by([False, True, True], views))
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 2 and {m.split()[1] for m in warned} == {"a", "b"}
+    assert all("master" in m for m in warned)
+    caplog.clear()
+    # A cell that shares people with the master learns, and is not reported.
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    with caplog.at_level("WARNING", logger="wamt.refinement"):
+        for _ in range(1000):
+            merge(refiner, views, cells, seen_by([True, True, False], views))
+    assert not caplog.records

@@ -11,11 +11,14 @@ corrects them in a few array operations.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = ["CalibrationRefiner"]
+
+log = logging.getLogger(__name__)
 
 # How much one merge's correspondences count against the past (a memory of ~20 s at 30 Hz).
 _FORGET = 0.9985
@@ -30,6 +33,9 @@ _MIN_JOINTS = 6
 # How many cells away from the reference a correction may be learned: a cell that shares people with the
 # reference learns from it (one hop), one that shares them only with such cells from those (two), and so on.
 _HOPS = 3
+# Merges a cell may see people without ever sharing one with a cell nearer the reference before the refiner
+# says that it cannot learn that cell's error (half a minute at 30 Hz).
+_UNANCHORED_MERGES = 900
 
 
 @dataclass
@@ -48,6 +54,8 @@ class _Slots:
     rotation: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     shift: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     hops: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    # Merges in which the cell saw someone while it had learned nothing yet.
+    unanchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def grow(self, n: int) -> None:
         """Add n slots: nothing learned, no correction."""
@@ -59,6 +67,7 @@ class _Slots:
         self.rotation = np.concatenate((self.rotation, np.tile(np.eye(3), (n, 1, 1))))
         self.shift = np.concatenate((self.shift, np.zeros((n, 3))))
         self.hops = np.concatenate((self.hops, np.full(n, _HOPS + 1, dtype=np.int64)))
+        self.unanchored = np.concatenate((self.unanchored, np.zeros(n, dtype=np.int64)))
 
 
 @dataclass
@@ -108,6 +117,7 @@ class CalibrationRefiner:
             anchors, learners = hops == hop, hops > hop
             if anchors.any() and learners.any():
                 learning |= self._take(positions, corrected, seen, slots, anchors, learners, hop)
+        self._note_unanchored(seen, slots, is_reference, cells)
         if not learning.any():
             return
         slot = slots[learning]
@@ -149,6 +159,21 @@ class CalibrationRefiner:
             s.q[hop, slot] = _FORGET * s.q[hop, slot] + sums[:, 3, :3]
             s.pq[hop, slot] = _FORGET * s.pq[hop, slot] + sums[:, :3, :3]
         return learning
+
+    def _note_unanchored(self, seen: np.ndarray, slots: np.ndarray, is_reference: np.ndarray,
+                         cells: tuple[str, ...]) -> None:
+        """Count the merges in which each view's cell sees someone with nothing learned yet, and say once
+        when a cell has seen people for long without sharing one with a cell nearer the reference."""
+        s = self._slots
+        alone = seen.any(axis=(0, 2)) & ~is_reference & ~(s.weight[:, slots] > 0).any(axis=0)
+        if not alone.any():
+            return
+        s.unanchored[slots[alone]] += 1
+        for v in np.flatnonzero(alone & (s.unanchored[slots] == _UNANCHORED_MERGES)):
+            log.warning("cell %s has seen people in %d merges but never one that the master (%s) or a cell "
+                        "corrected through it saw at the same time: its calibration error cannot be learned; "
+                        "place the master where other sensors see the same people", cells[v],
+                        _UNANCHORED_MERGES, ", ".join(sorted(self.reference)))
 
     def _of(self, cells: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """(views,) each cell's slot (new cells get one), and whether it is a reference cell."""
