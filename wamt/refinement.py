@@ -54,7 +54,7 @@ class _Slots:
     rotation: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     shift: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     hops: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    # Merges in which the cell saw someone while it had learned nothing yet.
+    # Merges in which the cell saw someone while it had learned nothing yet, up to _UNANCHORED_MERGES.
     unanchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def grow(self, n: int) -> None:
@@ -166,10 +166,11 @@ class CalibrationRefiner:
         when a cell has seen people for long without sharing one with a cell nearer the reference."""
         s = self._slots
         alone = seen.any(axis=(0, 2)) & ~is_reference & ~(s.weight[:, slots] > 0).any(axis=0)
+        alone &= s.unanchored[slots] < _UNANCHORED_MERGES  # said once: no need to count on
         if not alone.any():
             return
         s.unanchored[slots[alone]] += 1
-        for v in np.flatnonzero(alone & (s.unanchored[slots] == _UNANCHORED_MERGES)):
+        for v in np.flatnonzero(alone & (s.unanchored[slots] >= _UNANCHORED_MERGES)):
             log.warning("cell %s has seen people in %d merges but never one that the master (%s) or a cell "
                         "corrected through it saw at the same time: its calibration error cannot be learned; "
                         "place the master where other sensors see the same people", cells[v],
