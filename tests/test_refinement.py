@@ -72,14 +72,16 @@ def test_a_shift_too_large_for_a_calibration_error_is_not_applied():
     np.testing.assert_array_equal(refiner.correct(views, ("master", "other")), views)
 
 
-def test_without_a_reference_view_nothing_is_learned():
+def test_two_cells_without_the_reference_meet_halfway():
     rng = np.random.default_rng(4)
     refiner = CalibrationRefiner(frozenset({"master"}))
-    for _ in range(60):
+    for _ in range(120):
         truth = points(rng)
-        views = np.concatenate([truth, truth + 0.05], axis=1)
+        views = np.concatenate([truth, truth + [0.06, 0.0, -0.04]], axis=1)
         merge(refiner, views, ("a", "b"))
-    np.testing.assert_array_equal(refiner.correct(views, ("a", "b")), views)
+    truth = points(rng)
+    corrected = refiner.correct(np.concatenate([truth, truth + [0.06, 0.0, -0.04]], axis=1), ("a", "b"))
+    np.testing.assert_allclose(corrected - truth, np.broadcast_to([0.03, 0.0, -0.02], corrected.shape), atol=1e-6)
 
 
 def test_a_cell_that_never_shares_a_person_with_the_reference_is_corrected_through_one_that_does():
@@ -101,16 +103,50 @@ def test_a_cell_that_never_shares_a_person_with_the_reference_is_corrected_throu
     assert np.abs(corrected[:, 1] - truth).max() < 0.015
 
 
-def test_a_cell_with_no_path_to_the_reference_is_left_as_it_is():
+def test_cells_with_no_path_to_the_reference_agree_where_their_errors_average():
     rng = np.random.default_rng(6)
-    a, b = rigid(1.0, [0.02, 0.0, 0.0]), rigid(-2.0, [0.0, 0.0, 0.03])
-    cells = ("master", "a", "b")
+    errors = rigid(1.0, [0.02, 0.0, 0.0]), rigid(-2.0, [0.0, 0.0, 0.03]), rigid(2.5, [-0.03, 0.0, 0.01])
+    cells = ("master", "a", "b", "c")
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    for k in range(300):
+        truth = points(rng)
+        views = np.concatenate([truth] + [error(truth) for error in errors], axis=1)
+        views += rng.normal(scale=0.02, size=views.shape)
+        # People walk where a and b see them, or where b and c do; never where the master does.
+        by = [False, True, True, False] if k % 2 else [False, False, True, True]
+        merge(refiner, views, cells, seen_by(by, views))
+    truth = points(rng)
+    views = np.concatenate([truth] + [error(truth) for error in errors], axis=1)
+    corrected = refiner.correct(views, cells)
+    assert np.abs(corrected[:, 1:] - corrected[:, 1:2]).max() < 0.005
+    # Where the three of them on the whole put people: with no anchor, nearer the truth than most of them.
+    assert np.abs(corrected[:, 1:] - views[:, 1:].mean(axis=1, keepdims=True)).max() < 0.005
+    assert np.abs(corrected[:, 1:] - truth).max() < 0.5 * np.abs(views[:, 1:] - truth).max()
+
+
+def test_a_cell_alone_with_no_path_to_the_reference_is_left_as_it_is():
+    rng = np.random.default_rng(8)
     refiner = CalibrationRefiner(frozenset({"master"}))
     for _ in range(200):
         truth = points(rng)
+        views = np.concatenate([truth, truth + 0.05], axis=1)
+        merge(refiner, views, ("master", "a"), seen_by([False, True], views))
+    np.testing.assert_array_equal(refiner.correct(views, ("master", "a")), views)
+
+
+def test_cells_brought_to_agree_are_taken_onto_the_reference_once_they_share_people_with_it():
+    rng = np.random.default_rng(9)
+    a, b = rigid(1.5, [0.02, 0.0, -0.02]), rigid(-2.0, [-0.03, 0.01, 0.02])
+    cells = ("master", "a", "b")
+    refiner = CalibrationRefiner(frozenset({"master"}))
+    for k in range(600):
+        truth = points(rng)
         views = np.concatenate([truth, a(truth), b(truth)], axis=1)
-        merge(refiner, views, cells, seen_by([False, True, True], views))
-    np.testing.assert_array_equal(refiner.correct(views, cells), views)
+        views += rng.normal(scale=0.02, size=views.shape)
+        merge(refiner, views, cells, seen_by([k >= 300, True, True], views))
+    truth = points(rng)
+    corrected = refiner.correct(np.concatenate([truth, a(truth), b(truth)], axis=1), cells)
+    assert np.abs(corrected[:, 1:] - truth).max() < 0.015
 
 
 def test_a_cell_seeing_people_no_anchor_sees_is_reported_once(caplog):

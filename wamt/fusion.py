@@ -19,7 +19,8 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
    pose's bones to those lengths.
 7. *refine_calibration*: each cell's calibration error against the reference cell (the rig's master)
-   is learned from the joints both see, and undone (:mod:`wamt.refinement`).
+   is learned from the joints both see, and undone; cells with no path to it are brought to agree with
+   each other (:mod:`wamt.refinement`).
 8. *complete_skeleton*: a joint no view holds, whose parent is there, is placed a bone's length (the
    profile's, else the rest pose's) from that parent, turned as the parent's rotation turns the rest
    pose: a guess for rigs that need every joint (feet below a near sensor's view, say), which the filter
