@@ -349,28 +349,51 @@ def upper_body_only() -> np.ndarray:
     return upper
 
 
-def walked_then_kept_unseen(sensors: list[list[float]]) -> tuple[WamtFusion, np.ndarray]:
+def walked_then_kept_unseen(sensors: list[list[float]], unseen_merges: int = 12) -> tuple[WamtFusion, np.ndarray]:
     """A mirror-aware fusion after a walker heading +X was seen for a second by a view settled on its labels
-    and then kept unseen for 0.4 s (no view holds them), and their last pose seen."""
+    and then kept unseen for that many merges at 30 Hz (no view holds them), and their last pose seen."""
     fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
     for k in range(30):
         pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
         fusion(views([pose], sensors, t=k / 30))
-    for k in range(30, 42):
+    for k in range(30, 30 + unseen_merges):
         fusion(views([pose], sensors, conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
     return fusion, pose
 
 
-def test_a_view_that_finds_someone_kept_out_of_sight_long_enough_to_turn_does_not_take_the_old_pose_over():
-    # A walker heading +X, watched from ahead by a view settled on its labels, is kept unseen for 0.4 s (as
-    # the node keeps someone its tracker dropped close by) and turns round meanwhile. The tracker finds them
-    # again under a new id, from behind now, labels swapped, feet in view: the toes tell. The pose kept for
-    # them faces the old way, so taking it over would call the labels right.
+@pytest.mark.parametrize("unseen_merges", [12, 18])
+def test_a_view_that_finds_someone_kept_out_of_sight_long_enough_to_turn_does_not_settle_on_the_old_pose(
+        unseen_merges):
+    # A walker heading +X, watched from ahead by a view settled on its labels, is kept unseen for 0.4 or 0.6 s
+    # (as the node keeps someone its tracker dropped close by) and turns round meanwhile. The tracker finds
+    # them again under a new id, from behind now, labels swapped, feet in view: the toes tell. The pose kept
+    # for them faces the old way: after 0.4 s it may decide the first frame (mostly a walker has not turned
+    # yet), after 0.6 s not even that, and the toes have it from the second frame on.
     sensors = [[4.0, 1.0, 0.0]]
-    fusion, pose = walked_then_kept_unseen(sensors)
+    fusion, pose = walked_then_kept_unseen(sensors, unseen_merges)
     back = standing(waist=(pose[WAIST, 0], 1.0, 0.0), heading_deg=270.0)
-    fused = fusion(views([back[MIRROR]], sensors, t=42 / 30, local_ids=[[2]]))
-    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
+    errors_m = []
+    for k in range(30 + unseen_merges, 34 + unseen_merges):
+        fused = fusion(views([back[MIRROR]], sensors, t=k / 30, local_ids=[[2]]))
+        errors_m.append(np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]))
+    assert max(errors_m[1:]) < 0.05, np.round(errors_m, 2)
+    if unseen_merges > 15:
+        assert errors_m[0] < 0.05, np.round(errors_m, 2)
+
+
+def test_a_view_that_finds_someone_a_settled_view_held_half_a_second_ago_goes_by_that_pose_at_first():
+    # Someone stands facing +X, seen for a second from ahead by a view settled on its labels, then kept
+    # unseen for 0.4 s. A tracker finds them again under a new id from behind, labels swapped, with only the
+    # upper body in view and arms straight: its first frame holds no cue, standing still no pace; the pose
+    # kept for them says which side is which.
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    pose = standing(waist=(0.0, 1.0, 0.0), heading_deg=90.0)
+    for k in range(30):
+        fusion(views([pose], [[4.0, 1.0, 0.0]], t=k / 30))
+    for k in range(30, 42):
+        fusion(views([pose], [[4.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30, local_ids=[[-1]]))
+    fused = fusion(views([pose[MIRROR]], [[-2.0, 1.0, 0.0]], conf=upper_body_only(), t=42 / 30, local_ids=[[2]]))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - pose[LEFT_HAND]) < 0.05
 
 
 def test_a_view_on_its_own_goes_by_its_own_pace_not_the_pace_kept_for_someone_out_of_sight():

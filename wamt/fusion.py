@@ -129,6 +129,10 @@ _TURNING_M_S = 0.4
 # How long out of the merge a person's pose and velocity still tell where they face: a walker turns round in
 # under a second, so after a quarter of one they may face a good way off.
 _TURN_MEMORY_S = 0.25
+# How long after a settled view last held someone a view that finds them again goes by the pose it left, for
+# its first frame: in the first frames of views alone in six scenarios, the pose kept for up to half a second
+# faced the way the person did 19 times in 23 (a new view's own cues in its first frame are less sure).
+_TAKE_OVER_S = 0.5
 
 
 class WamtFusion:
@@ -140,7 +144,8 @@ class WamtFusion:
         self._people = KeyedTable(_PERSON_DEFAULTS)
         # Someone out of the merge for longer than this may have turned round meanwhile.
         self._turn_memory_s = min(_TURN_MEMORY_S, self.settings.bridge_s)
-        self._mirror = MirrorDecisions(self.settings.bridge_s, self._turn_memory_s)
+        self._mirror = MirrorDecisions(self.settings.bridge_s, min(_TAKE_OVER_S, self.settings.bridge_s),
+                                       self._turn_memory_s)
         # Per merge, the ids (n,) of the people still learning their profile and their bone lengths (n, bones),
         # NaN where not seen confidently.
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []

@@ -90,11 +90,13 @@ _VIEW_DEFAULTS = {
 class MirrorDecisions:
     """The decision of every (cell, user) pair, kept from merge to merge."""
 
-    def __init__(self, bridge_s: float, take_over_s: float) -> None:
+    def __init__(self, bridge_s: float, take_over_s: float, settle_s: float) -> None:
         # A view back after more than this starts afresh: the person may have turned meanwhile.
         self.bridge_s = bridge_s
-        # A view takes a person over from a settled view gone at most this long ago (see _decide).
+        # A view takes a person over from a settled view gone at most this long ago, and settles at once if
+        # that view went at most settle_s ago (see _decide).
         self.take_over_s = take_over_s
+        self.settle_s = settle_s
         self._views = KeyedTable(_VIEW_DEFAULTS)
         self._codes = CellCodes()
         # Per global person id: when a view settled on its labels last held them.
@@ -116,7 +118,8 @@ class MirrorDecisions:
         people = self._people.rows(views.person_ids)
         settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
-                self.bridge_s, self.take_over_s, settled_s[people], views.view_times, views.sensor_positions,
+                self.bridge_s, self.take_over_s, self.settle_s, settled_s[people], views.view_times,
+                views.sensor_positions,
                 views.noise_m, views.noise_per_m2, c["score"], c["mirrored"], c["last_s"], c["merges"],
                 c["limbs"], c["limb_noise"], c["first_torso"], c["first_s"], mirrored)
         settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
@@ -139,9 +142,9 @@ def _pair_mean(a: float, b: float) -> float:
 
 
 @Kernel
-def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, take_over_s, settled_s,
-            view_times, sensor_positions, noise_m, noise_per_m2, score, was_mirrored, last_s, merges, limbs,
-            limb_noise, first_torso, first_s, mirrored):
+def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridge_s, take_over_s, settle_s,
+            settled_s, view_times, sensor_positions, noise_m, noise_per_m2, score, was_mirrored, last_s, merges,
+            limbs, limb_noise, first_torso, first_s, mirrored):
     """Decide each pair (person[k], view[k]) into mirrored[k], updating its table row rows[k] in place.
 
     pos: (3, people, views, joints); predicted: (3, people, joints); confidence: (people, views, joints);
@@ -163,9 +166,9 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         settled = count >= _SETTLE_MERGES
         # A view that takes a person over from a settled view gone (a tracker that lost them and found
         # them again under a new id) has the fused pose of that view to go by: at its first merge it trusts
-        # that pose as a view joining settled views does, and it settles at once. A pose no settled view
-        # stood behind lately (take_over_s: time enough to turn round, while the pose kept faces the old way)
-        # is no better than the view's own cues.
+        # that pose as a view joining settled views does. A pose no settled view stood behind lately
+        # (take_over_s: time enough to turn round, while the pose kept faces the old way) is no better than
+        # the view's own cues.
         taking_over = (count == 0 and settled_views[p] == 0 and now - settled_s[p] <= take_over_s
                        and not math.isnan(predicted[0, p, _HIPS[0]]))
         joining = taking_over or (not settled and settled_views[p] > 0)
@@ -185,9 +188,11 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
         else:
             decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
         score[r], was_mirrored[r], last_s[r] = new_score, decided, now
-        # A take-over the cues leave in doubt (the pose kept may face the old way of someone turning) is not
-        # settled at once: its score stays quick to follow the next frames' cues.
-        merges[r] = _SETTLE_MERGES if taking_over and abs(evidence) > _FLIP_SCORE else count + 1
+        # A take-over the cues leave in doubt (the pose kept may face the old way of someone turning), or from
+        # a view gone long enough for the person to have half turned (settle_s), is not settled at once: its
+        # score stays quick to follow the next frames' cues.
+        sure = abs(evidence) > _FLIP_SCORE and now - settled_s[p] <= settle_s
+        merges[r] = _SETTLE_MERGES if taking_over and sure else count + 1
         for i in range(SIDED.size):
             joint = SIDED[i]
             for axis in range(3):
