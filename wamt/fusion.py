@@ -131,7 +131,7 @@ _TURNING_M_S = 0.4
 _TURN_MEMORY_S = 0.25
 # How long after a settled view last held someone a view that finds them again goes by the pose it left, for
 # its first frame: in the first frames of views alone in six scenarios, the pose kept for up to half a second
-# faced the way the person did 19 times in 23 (a new view's own cues in its first frame are less sure).
+# faced the way the person did 19 times in 23, and 4 times in the 6 where the view's own cues got it wrong.
 _TAKE_OVER_S = 0.5
 
 

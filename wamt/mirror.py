@@ -119,9 +119,8 @@ class MirrorDecisions:
         settled_s = self._people.columns["settled_s"]
         _decide(pos, predicted, views.position_confidence, velocity_m_s, person, view, rows, now,
                 self.bridge_s, self.take_over_s, self.settle_s, settled_s[people], views.view_times,
-                views.sensor_positions,
-                views.noise_m, views.noise_per_m2, c["score"], c["mirrored"], c["last_s"], c["merges"],
-                c["limbs"], c["limb_noise"], c["first_torso"], c["first_s"], mirrored)
+                views.sensor_positions, views.noise_m, views.noise_per_m2, c["score"], c["mirrored"], c["last_s"],
+                c["merges"], c["limbs"], c["limb_noise"], c["first_torso"], c["first_s"], mirrored)
         settled_s[people[person[c["merges"][rows] >= _SETTLE_MERGES]]] = now
         return person[mirrored], view[mirrored]
 
