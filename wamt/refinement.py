@@ -104,17 +104,12 @@ class CalibrationRefiner:
     _cell_slots: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     _is_reference: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
-    def correct(
-        self, positions: np.ndarray, cells: tuple[str, ...], out: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Views' positions (people, views, joints, 3) with every learned correction applied: in ``out``
-        if given (which may be positions itself), else in a copy, or positions itself if nothing applies."""
+    def correct(self, positions: np.ndarray, cells: tuple[str, ...]) -> np.ndarray:
+        """Views' positions (people, views, joints, 3) with every learned correction applied, in a copy, or
+        positions itself if nothing applies."""
         slots, _ = self._of(cells)
         corrected = np.flatnonzero(self._slots.hops[slots] < _NONE)
-        if out is None:
-            out = positions.copy() if corrected.size else positions
-        elif out is not positions:
-            out[...] = positions
+        out = positions.copy() if corrected.size else positions
         if corrected.size:
             slot = slots[corrected]
             # Each corrected view's points (3, people x joints) turned by its rotation, plus its shift.
@@ -233,8 +228,7 @@ class CalibrationRefiner:
             rotation, shift = _kabsch(w.sum(axis=1), p.sum(axis=1), 0.5 * q.sum(axis=1), 0.5 * xq.sum(axis=1))
             rotation, shift = _about_group_mean(rotation, shift, group, n_groups)
         p_mean = p.sum(axis=1) / w.sum(axis=1)[:, None]
-        moved = np.einsum("nkl,nl->nk", rotation, p_mean) + shift - p_mean
-        ok = (_turn_rad(rotation) <= _MAX_TURN_RAD) & (np.linalg.norm(moved, axis=-1) <= _MAX_SHIFT_M)
+        ok = _a_calibration_error(rotation, np.einsum("nkl,nl->nk", rotation, p_mean) + shift - p_mean)
         s.rotation[cells] = np.where(ok[:, None, None], rotation, np.eye(3))
         s.shift[cells] = np.where(ok[:, None], shift, 0.0)
         s.hops[cells] = np.where(ok, _PEERS, _NONE)
@@ -272,8 +266,7 @@ class CalibrationRefiner:
         s = self._slots
         weight = s.weight[hop, slot]
         rotation, shift = _kabsch(weight, s.p[hop, slot], s.q[hop, slot], s.pq[hop, slot])
-        moved = s.q[hop, slot] / weight[:, None] - s.p[hop, slot] / weight[:, None]
-        ok = (_turn_rad(rotation) <= _MAX_TURN_RAD) & (np.linalg.norm(moved, axis=-1) <= _MAX_SHIFT_M)
+        ok = _a_calibration_error(rotation, s.q[hop, slot] / weight[:, None] - s.p[hop, slot] / weight[:, None])
         s.rotation[slot[ok]], s.shift[slot[ok]], s.hops[slot[ok]] = rotation[ok], shift[ok], hop[ok] + 1
 
 
@@ -305,9 +298,11 @@ def _about_group_mean(rotation: np.ndarray, shift: np.ndarray, group: np.ndarray
     return back @ rotation, np.einsum("nkl,nl->nk", back, shift - mean_shift[group])
 
 
-def _turn_rad(rotation: np.ndarray) -> np.ndarray:
-    """(n,) the angle of each rotation (n, 3, 3)."""
-    return np.arccos(np.clip((np.trace(rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+def _a_calibration_error(rotation: np.ndarray, moved_m: np.ndarray) -> np.ndarray:
+    """(n,) whether corrections turning by rotation (n, 3, 3) and moving the points they were learned on by
+    moved_m (n, 3) on average are small enough to be calibration errors, not wrong matches."""
+    turn_rad = np.arccos(np.clip((np.trace(rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+    return (turn_rad <= _MAX_TURN_RAD) & (np.linalg.norm(moved_m, axis=-1) <= _MAX_SHIFT_M)
 
 
 def _by_axis(positions: np.ndarray) -> np.ndarray:
