@@ -723,6 +723,28 @@ def test_bones_are_held_to_the_learned_profile():
     assert abs(fused_length - true_length) < 0.5 * abs(raw_length - true_length)
 
 
+def test_a_bone_is_held_by_moving_its_less_sure_end():
+    # An inferred hand (wrist to fingertip) a third of a forearm too far out goes back towards the profile's
+    # forearm length, and the elbow a view sees goes out to meet it by less: half each, they would meet
+    # halfway.
+    truth = standing()
+    fusion = WamtFusion(plain(skeleton_profile=True, profile_seconds=0.5))
+    for k in range(20):
+        fusion(views([truth], [[0, 1, 0]], t=k / 30))
+    elbow = joint_index("left_elbow")
+    hand = [joint_index(f"left_{j}") for j in ("wrist", "hand", "fingertip")]
+    stretched = truth.copy()
+    stretched[hand] += (truth[hand[0]] - truth[elbow]) * 0.3
+    conf = np.ones(N_JOINTS)
+    conf[hand] = 0.5
+    fused = fusion(views([stretched], [[0, 1, 0]], conf=conf, t=1.0))
+    assert fused.position_confidence[0, hand[0]] < fused.position_confidence[0, elbow]
+    elbow_moved = np.linalg.norm(fused.positions[0, elbow] - stretched[elbow])
+    wrist_moved = np.linalg.norm(fused.positions[0, hand[0]] - stretched[hand[0]])
+    assert wrist_moved > 0.02
+    assert elbow_moved < 0.7 * wrist_moved
+
+
 def test_a_profile_handed_down_holds_the_bones_at_once():
     truth = standing()
     elbow, wrist = joint_index("left_elbow"), joint_index("left_wrist")

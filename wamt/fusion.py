@@ -17,7 +17,7 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
    of the filter's tracks are exchanged with them. A person no view holds at all moves on as
    one body with the waist, the limbs relaxing towards a stance symmetric about the body's midplane.
 6. *skeleton_profile*: bone lengths learned over the first confident seconds of a person hold the merged
-   pose's bones to those lengths.
+   pose's bones to those lengths, the less sure end of a bone moving the more.
 7. *refine_calibration*: each cell's calibration error against the reference cell (the rig's master)
    is learned from the joints both see, and undone; cells with no path to it are brought to agree with
    each other (:mod:`wamt.refinement`).
@@ -281,13 +281,13 @@ class WamtFusion:
         columns = self._people.columns
         learned = columns["learned"][rows]
         if learned.all():
-            return _hold_bone_lengths(fused, columns["bone_lengths_m"][rows])
+            return _hold_bone_lengths(fused, conf, columns["bone_lengths_m"][rows])
         if not learned.any():
             self._learn(rows, fused, conf, now)
             return fused
         self._learn(rows[~learned], fused[~learned], conf[~learned], now)
         out = fused.copy()
-        out[learned] = _hold_bone_lengths(fused[learned], columns["bone_lengths_m"][rows[learned]])
+        out[learned] = _hold_bone_lengths(fused[learned], conf[learned], columns["bone_lengths_m"][rows[learned]])
         return out
 
     def _learn(self, rows: np.ndarray, pose: np.ndarray, conf: np.ndarray, now: float) -> None:
@@ -556,19 +556,22 @@ def _place(pose, conf, variance, rot, rconf, lengths, out_pose, out_conf, out_va
                 out_conf[p, j], out_variance[p, j] = _COMPLETED_CONFIDENCE, _COMPLETED_NOISE_M**2
 
 
-def _hold_bone_lengths(pose: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Move the ends of every bone towards its profile length, half each, a few rounds at once.
+def _hold_bone_lengths(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Move the ends of every bone towards its profile length, the less sure end the more, a few rounds at
+    once.
 
-    pose: (people, joints, 3) metres; lengths: (people, bones) metres, NaN for a free bone."""
+    pose: (people, joints, 3) metres; conf: (people, joints) the joints' confidence; lengths: (people, bones)
+    metres, NaN for a free bone."""
     out = np.empty(pose.shape)
-    _hold(pose, lengths, _BONE_PARENT, _BONE_CHILD, out)
+    _hold(pose, conf, lengths, _BONE_PARENT, _BONE_CHILD, out)
     return out
 
 
 @Kernel
-def _hold(pose, lengths, parents, children, out):
-    """Into out (people, joints, 3): each round moves every bone's two ends along it by half its error,
-    each joint by the mean of the moves its bones ask for, all bones from the same pose (Jacobi)."""
+def _hold(pose, conf, lengths, parents, children, out):
+    """Into out (people, joints, 3): each round moves every bone's two ends along it by its error, shared
+    between them in inverse proportion to their confidence, each joint by the mean of the moves its bones
+    ask for, all bones from the same pose (Jacobi)."""
     n_people, n_joints, _ = pose.shape
     n_bones = parents.size
     moved = np.zeros((n_joints, 3))
@@ -593,13 +596,19 @@ def _hold(pose, lengths, parents, children, out):
                 length = math.sqrt(dx * dx + dy * dy + dz * dz)
                 if length <= 1e-6:
                     continue
-                stretch = 0.5 * (length - lengths[p, b]) / length
-                moved[parent, 0] += stretch * dx
-                moved[parent, 1] += stretch * dy
-                moved[parent, 2] += stretch * dz
-                moved[child, 0] -= stretch * dx
-                moved[child, 1] -= stretch * dy
-                moved[child, 2] -= stretch * dz
+                # A guess (a joint completed, or inferred) gives way to the joint a view sees that it hangs
+                # from or carries: moved half each, a guessed hand would drag a seen elbow along with its
+                # noise.
+                stretch = (length - lengths[p, b]) / length
+                sure_parent, sure_child = max(conf[p, parent], 1e-3), max(conf[p, child], 1e-3)
+                to_parent = stretch * sure_child / (sure_parent + sure_child)
+                to_child = stretch * sure_parent / (sure_parent + sure_child)
+                moved[parent, 0] += to_parent * dx
+                moved[parent, 1] += to_parent * dy
+                moved[parent, 2] += to_parent * dz
+                moved[child, 0] -= to_child * dx
+                moved[child, 1] -= to_child * dy
+                moved[child, 2] -= to_child * dz
             for j in range(n_joints):
                 if pulls[j] > 0:
                     for axis in range(3):
