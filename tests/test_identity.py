@@ -212,6 +212,18 @@ def test_a_person_no_body_hides_is_lost_as_usual():
     assert not any(answer.hidden.any() for _, answer in out)
 
 
+@pytest.mark.parametrize(("pace_m_s", "kept"), [(0.0, "hidden_keep_s"), (1.0, "lost_after_s")])
+def test_someone_standing_still_whom_the_tracker_drops_stays_predicted_for_longer(pace_m_s, kept):
+    # A tracker drops a body half in its view now and then: someone who stood still for the last second is
+    # still there; someone walking may have walked on anywhere.
+    tracker = IdentityTracker()
+    seen = [frame("a", k * DT, {1: (pace_m_s * k * DT, 3.0)}) for k in range(60)]
+    dropped = [Frame.empty("a", (60 + k) * DT, 0) for k in range(60)]
+    answers = [tracker.assign(Sightings.of_frames([f]), f.timestamp) for f in seen + dropped]
+    lost_at = next(k for k, answer in enumerate(answers) if k >= 60 and answer.unseen.size == 0)
+    assert (lost_at - 59) * DT == pytest.approx(getattr(IdentityParams(), kept), abs=1.5 * DT)
+
+
 def sized_frame(t: float, users: dict[int, tuple[float, float, float]], clear: tuple[str, ...] = ()) -> Frame:
     """Cell "a"'s frame: one user per local id, (x, z, scale): waist at floor position (x, z), a rest pose
     scaled by ``scale``; only the ``clear`` joints tracked (the others inferred), or all if none are named."""

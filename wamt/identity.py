@@ -8,8 +8,9 @@ near is a newcomer, whom the other cells seeing them in the same merge join by p
 
 A person's life: *tentative* when first seen, *confirmed* once seen in ``confirm_after`` merges or seen
 clearly (``confirm_clear_share`` of the joints tracked, not inferred) in one (only confirmed people are
-reported), *lost* when unseen for ``lost_after_s`` and then *re-identified* if
-someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
+reported), *lost* when unseen for ``lost_after_s`` (``hidden_keep_s`` for someone who was standing still:
+a tracker drops a body half in its view now and then, and someone standing has not walked off) and then
+*re-identified* if someone appears within ``reidentify_m`` of where they were predicted to be (farther, at
 ``search_speed_m_s``, the longer they have been lost: they walked on out of sight), and reported again at
 once, until they are forgotten after ``forget_after_s``.
 
@@ -61,6 +62,9 @@ class IdentityParams:
 
 # A cost no match may have: the gate's refusal, finite so that an assignment always exists.
 _FAR = 1e6
+# Someone whose body centre moved less than this pace over the last window of sightings stands still.
+_STILL_WINDOW_S = 1.0
+_STILL_M_S = 0.3
 
 # Seen from its sensor, a standing body hides what lies within this radius of its centre's line of sight on
 # the floor, scaled with distance (a torso and arms), and beyond it by more than this depth (a body's own
@@ -337,7 +341,10 @@ class Assignment:
 def _people_table() -> KeyedTable:
     return KeyedTable({"centre": np.zeros(3), "velocity": np.zeros(3), "last_seen": 0.0, "hidden_s": -math.inf,
                        "hits": 0, "confirmed": False, "sizes_m": np.full(len(_SIZE_BONES) + 1, np.nan),
-                       "size_samples": np.zeros(len(_SIZE_BONES) + 1)})
+                       "size_samples": np.zeros(len(_SIZE_BONES) + 1),
+                       # Where and when the current window of sightings began, and whether the person
+                       # stood still over the last one.
+                       "still_from_m": np.full(3, np.nan), "still_from_s": -math.inf, "still": False})
 
 
 def _pairing_table() -> KeyedTable:
@@ -416,7 +423,8 @@ class IdentityTracker:
             # Where last seen or where predicted: a velocity from a body half in view is not much to go by.
             users = sensors[sightings.view]
             hidden = (behind_bodies(last, users, centres) | behind_bodies(predicted, users, centres)).any(axis=1)
-        kept = (since[unseen] <= p.lost_after_s) | (hidden & (since[unseen] <= p.hidden_keep_s))
+        kept = (since[unseen] <= p.lost_after_s) | ((hidden | people["still"][unseen])
+                                                    & (since[unseen] <= p.hidden_keep_s))
         people["hidden_s"][unseen[kept & hidden]] = now
         return self._people.keys[unseen[kept]], predicted[kept], hidden[kept]
 
@@ -543,6 +551,20 @@ class IdentityTracker:
         _move(rows, centres, now, self.params.max_speed_m_s, self.params.lost_after_s, people["centre"],
               people["velocity"], people["last_seen"], people["hidden_s"], people["hits"])
         _learn_sizes(rows, sizes, _SIZE_SAMPLES, people["sizes_m"], people["size_samples"])
+        self._note_stillness(np.unique(rows), now)
+
+    def _note_stillness(self, rows: np.ndarray, now: float) -> None:
+        """For the people seen (rows) whose window of sightings is over: whether they stood still over it.
+        The pace between two sightings a window apart, not the smoothed velocity: a half-seen body's centre
+        jitters by more than a slow walk's step between two merges."""
+        people = self._people.columns
+        due = rows[now - people["still_from_s"][rows] >= _STILL_WINDOW_S]
+        if due.size == 0:
+            return
+        moved = np.sqrt(np.square(people["centre"][due] - people["still_from_m"][due]).sum(axis=-1))
+        people["still"][due] = moved < _STILL_M_S * (now - people["still_from_s"][due])
+        people["still_from_m"][due] = people["centre"][due]
+        people["still_from_s"][due] = now
 
     def _forget(self, now: float) -> None:
         self._people.keep(self._people.columns["last_seen"] >= now - self.params.forget_after_s)
