@@ -691,6 +691,25 @@ def test_a_walker_no_view_holds_relaxes_with_the_feet_under_the_hips():
         np.testing.assert_allclose(gone.positions[0, legs[side], 0], gone.positions[0, hip, 0], atol=0.02)
 
 
+def test_a_walker_last_seen_in_a_bad_guess_relaxes_about_the_way_they_walk():
+    # A tracker's last frames of someone at its view's edge put the hips and shoulders on the wrong sides;
+    # the walker faces where they walk, and their feet come to stand on the sides the labels give them.
+    legs = {side: [joint_index(f"{side}_{j}") for j in ("knee", "ankle", "foot")] for side in ("left", "right")}
+    core = [joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("hip", "shoulder")]
+    fusion = WamtFusion(plain(filter="kalman"))
+    speed = np.array([0.0, 0.0, -1.5])  # walking towards -Z, facing it: the left is at -X
+    for k in range(60):
+        pose = standing(waist=(0.0, 1.0, 6.0)) + speed * k / 30
+        if k >= 50:
+            pose[core] = pose[core][[2, 3, 0, 1]]
+        fusion(views([pose], [[0.0, 1.0, 0.0]], t=k / 30))
+    for k in range(60, 72):
+        gone = fusion(views([pose], [[0.0, 1.0, 0.0]], conf=np.zeros(N_JOINTS), t=k / 30))
+    waist_x = gone.positions[0, WAIST, 0]
+    assert (gone.positions[0, legs["left"], 0] < waist_x - 0.05).all()
+    assert (gone.positions[0, legs["right"], 0] > waist_x + 0.05).all()
+
+
 def test_someone_standing_whom_no_view_holds_for_a_moment_keeps_their_pose():
     pose = standing()
     pose[LEFT_HAND] += [0.0, 0.4, 0.1]  # a raised hand: nothing symmetric about it

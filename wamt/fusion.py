@@ -121,6 +121,9 @@ _TRACKED = ("last_s", "velocity_m_s", "followed", "seen_from_s", "seen_until_s",
 # places every step (about 0.3 s), so the gait phase held goes wrong within a fraction of that.
 _RELAX_S = 0.1
 _WALKING_M_S = 1.0
+# A walker's pose whose left-right axis lies more than 120 degrees off the left of their way (cosine below
+# minus this) has its left and right the wrong way round.
+_MIRRORED_COS = 0.5
 # How fast a person no view holds slows down.
 _COAST_S = 0.5
 # A waist going this much off the smoothed velocity, this fast (a walk, not a stop's shuffle), is turning.
@@ -227,7 +230,7 @@ class WamtFusion:
                 measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
         unseen = np.isnan(measured[..., 0]).all(axis=1)
         if unseen.any():
-            tracks = _as_one_body(tracks, unseen, dt_s)
+            tracks = _as_one_body(tracks, unseen, dt_s, velocity)
         # A glimpse says little of where someone goes next: a person is predicted for at most as long as
         # they were seen.
         seen_from = np.where(np.isnan(person["seen_from_s"]) | back, now, person["seen_from_s"])
@@ -320,15 +323,25 @@ class WamtFusion:
             self._samples = [(logged_ids[kept], logged[kept])]
 
 
-def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray) -> Tracks:
+def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray, walk_m_s: np.ndarray) -> Tracks:
     """The tracks with the ``unseen`` people (P,), of whom no view holds a joint, moving as one body with
     their waist, their limbs relaxing towards a stance symmetric about the body's midplane, feet under the
     hips: what a walker whose gait phase is no longer known most likely looks like (fully at a walking pace,
-    not at all standing). Each joint's own velocity would turn and stretch the body within a few frames."""
+    not at all standing). Each joint's own velocity would turn and stretch the body within a few frames.
+    walk_m_s (P, 3): the people's smoothed velocity."""
     position, velocity = tracks.position.copy(), tracks.velocity.copy()
     offsets = position[unseen] - position[unseen, _WAIST:_WAIST + 1]
     # The body's left-right axis along the floor, from its hips and shoulders.
     across = (offsets[:, _LEFT] - offsets[:, _RIGHT]).sum(axis=1) * _ALONG_FLOOR
+    # A walker faces where they walk: a pose whose left lies on that way's right holds a tracker's last bad
+    # guess (a body at a view's edge), and relaxes about the walker's midplane instead.
+    heading = walk_m_s[unseen]
+    speed = np.sqrt((heading[:, ::2] ** 2).sum(axis=-1))
+    left_of_heading = np.stack([heading[:, 2], np.zeros(speed.size), -heading[:, 0]], axis=-1)
+    width = np.sqrt((across * across).sum(axis=-1))
+    reversed_axis = ((speed > _WALKING_M_S)
+                 & ((across * left_of_heading).sum(axis=-1) < -_MIRRORED_COS * speed * width))
+    across = np.where(reversed_axis[:, None], left_of_heading, across)
     width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
     across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
     mirrored = offsets[:, MIRROR]
