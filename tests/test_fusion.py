@@ -500,12 +500,13 @@ def test_the_filters_treat_each_person_on_their_own(name):
         measured = standing()[None] + rng.normal(scale=0.02, size=(2, N_JOINTS, 3))
         measured[1, :5] = np.nan if k % 7 == 0 else measured[1, :5]
         variance = np.full(shape, 0.02**2)
+        guessed = rng.random(shape) < 0.2
         dt = np.array([1 / 30, 1 / 15 if k % 3 else 0.0])
         bridge_s = np.array([0.2, 0.1])
-        together, bridged = filt.update(together, measured, variance, dt, bridge_s)
+        together, bridged = filt.update(together, measured, variance, guessed, dt, bridge_s)
         for p in range(2):
-            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1], dt[p:p + 1],
-                                                  bridge_s[p:p + 1])
+            alone[p], alone_bridged = filt.update(alone[p], measured[p:p + 1], variance[p:p + 1],
+                                                  guessed[p:p + 1], dt[p:p + 1], bridge_s[p:p + 1])
             np.testing.assert_allclose(together.position[p], alone[p].position[0], equal_nan=True)
             assert (bridged[p] == alone_bridged[0]).all()
     assert np.isfinite(together.position).all()
@@ -532,19 +533,46 @@ def test_a_joint_far_off_a_body_where_predicted_goes_on_as_predicted_unless_its_
     tracks = Tracks(**{k: v[None].copy() for k, v in TRACK_DEFAULTS.items()})
     truth = standing()[None]
     variance, dt, bridge_s = np.full((1, N_JOINTS), 0.02**2), np.array([1 / 30]), np.array([0.5])
+    guessed = np.zeros((1, N_JOINTS), dtype=bool)
     for _ in range(30):
-        tracks, _ = filt.update(tracks, truth, variance, dt, bridge_s)
+        tracks, _ = filt.update(tracks, truth, variance, guessed, dt, bridge_s)
     stray = truth.copy()
     stray[0, HAND] += [0.0, 0.0, 1.0]
-    out, _ = filt.update(tracks, stray, variance, dt, bridge_s)
+    out, _ = filt.update(tracks, stray, variance, guessed, dt, bridge_s)
     assert np.linalg.norm(out.position[0, HAND] - truth[0, HAND]) < 0.01
     moved = truth + [3.0, 0.0, 0.0]
-    out, _ = filt.update(tracks, moved, variance, dt, bridge_s)
+    out, _ = filt.update(tracks, moved, variance, guessed, dt, bridge_s)
     np.testing.assert_allclose(out.position[0], moved[0])
     relabelled = truth.copy()
     relabelled[0, HAND] = truth[0, MIRROR[HAND]]
-    out, _ = filt.update(tracks, relabelled, variance, dt, bridge_s)
+    out, _ = filt.update(tracks, relabelled, variance, guessed, dt, bridge_s)
     np.testing.assert_allclose(out.position[0, HAND], truth[0, MIRROR[HAND]])
+
+
+def test_a_guessed_joint_far_off_is_smoothed_as_the_noisy_guess_it_is():
+    # A hand placed from an inferred forearm's rotation lands decimetres off at random: restarted at each
+    # draw further than RESET_M, it would jump frame after frame. Short of GUESS_RESET_M it is smoothed;
+    # found where its mirror was predicted, or with the body somewhere new, it restarts all the same.
+    filt = make_filter(FusionSettings())
+    tracks = Tracks(**{k: v[None].copy() for k, v in TRACK_DEFAULTS.items()})
+    truth = standing()[None]
+    variance, dt, bridge_s = np.full((1, N_JOINTS), 0.02**2), np.array([1 / 30]), np.array([0.5])
+    guessed = np.eye(N_JOINTS, dtype=bool)[HAND][None]
+    variance[guessed] = 0.3**2
+    for _ in range(30):
+        tracks, _ = filt.update(tracks, truth, variance, guessed, dt, bridge_s)
+    off = truth.copy()
+    off[0, HAND] += [0.0, 0.0, 0.7]
+    out, _ = filt.update(tracks, off, variance, guessed, dt, bridge_s)
+    moved = np.linalg.norm(out.position[0, HAND] - truth[0, HAND])
+    assert 0.02 < moved < 0.35
+    relabelled = truth.copy()
+    relabelled[0, HAND] = truth[0, MIRROR[HAND]]
+    out, _ = filt.update(tracks, relabelled, variance, guessed, dt, bridge_s)
+    np.testing.assert_allclose(out.position[0, HAND], truth[0, MIRROR[HAND]])
+    elsewhere = truth + [3.0, 0.0, 0.0]
+    out, _ = filt.update(tracks, elsewhere, variance, guessed, dt, bridge_s)
+    np.testing.assert_allclose(out.position[0], elsewhere[0])
 
 
 def test_the_filter_bridges_short_gaps_only():

@@ -224,6 +224,7 @@ class WamtFusion:
                              reject_outliers=s.reject_outliers, outlier_sigmas=s.outlier_sigmas)
         measured, fused_var, fused_conf = joints.positions, joints.variance, joints.confidence
         fused_rot, fused_rconf, count = joints.rotations, joints.rotation_confidence, joints.weight
+        held = np.isfinite(measured[..., 0])
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
             measured, fused_conf, fused_var = _complete(
@@ -241,8 +242,9 @@ class WamtFusion:
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
                                  fused_var)
-        tracks, bridged = self._filter.update(_relabelled(tracks, measured, dt_s), measured, fused_var, dt_s,
-                                              bridge_s)
+        guessed = ~held & np.isfinite(measured[..., 0])
+        tracks, bridged = self._filter.update(_relabelled(tracks, measured, dt_s), measured, fused_var, guessed,
+                                              dt_s, bridge_s)
         fused, fused_conf = tracks.position, np.where(bridged, 0.25, fused_conf)
         self._store(rows, tracks, _followed(velocity, followed, tracks), followed + 1, seen_from, seen_until, now)
         if s.skeleton_profile:

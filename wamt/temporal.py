@@ -7,7 +7,9 @@ a measurement is predicted for up to its person's ``bridge_s`` and then given up
 ``RESET_M`` from the prediction restarts its joint: the person has been confused with someone else, or
 was found again somewhere new, and smoothing towards it would only lag; but while the rest of the body is
 where predicted, a joint so far off and not where its mirror joint was predicted is a tracker's bad guess,
-and its track goes on as predicted for a few frames.
+and its track goes on as predicted for a few frames. A *guessed* measurement (placed from its parent joint,
+not seen) is noisier than that: while the body is where predicted, it restarts its joint only beyond
+``GUESS_RESET_M`` (or where its mirror joint was predicted), and is smoothed as a measurement short of it.
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ from .errors import ConfigError
 from .joints import MIRROR, N_JOINTS
 
 __all__ = ["Tracks", "JointFilter", "KalmanFilter", "OneEuroFilter", "PassThrough", "make_filter", "FILTERS",
-           "RESET_M", "TRACK_DEFAULTS"]
+           "RESET_M", "GUESS_RESET_M", "TRACK_DEFAULTS"]
 
 RESET_M = 0.5
+# About three standard deviations of a guess placed a forearm's length off by an inferred rotation: restarting
+# a guessed hand at every draw of that noise further than RESET_M made it jump frame after frame.
+GUESS_RESET_M = 1.0
 # A body is where predicted when at least so many of its measured joints are, to within this median distance.
 _STEADY_MIN_JOINTS = 8
 _STEADY_M = 0.15
@@ -60,12 +65,14 @@ class Tracks:
 
 class JointFilter(Protocol):
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, guessed: np.ndarray, dt_s: np.ndarray,
+        bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         """New tracks after each person's ``dt_s`` (P,), and (P, J) where the value is a prediction;
         bridge_s (P,): how long each person's joints are predicted without a measurement.
 
-        measured: (P, J, 3) metres, NaN where not measured; variance: (P, J) metres^2 per axis.
+        measured: (P, J, 3) metres, NaN where not measured; variance: (P, J) metres^2 per axis; guessed:
+        (P, J) which measurements are guesses (see the module's docstring).
         """
         ...
 
@@ -88,7 +95,8 @@ class KalmanFilter:
     acceleration_m_s2: float
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, guessed: np.ndarray, dt_s: np.ndarray,
+        bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 0.0)
         q = self.acceleration_m_s2**2
@@ -98,18 +106,20 @@ class KalmanFilter:
         predicted = np.empty(tracks.unseen_s.shape, dtype=bool)
         # The noise a time step adds to the position's variance, per person, with numpy's power: it is not
         # quite dt * dt * dt, and the filter's results stay as they were to the bit.
-        _kalman(tracks.position, tracks.velocity, tracks.unseen_s, tracks.covariance, measured, variance, dt,
-                q * dt**3 / 3.0, q, bridge_s, out.position, out.velocity, out.unseen_s, out.covariance, predicted)
+        _kalman(tracks.position, tracks.velocity, tracks.unseen_s, tracks.covariance, measured, variance, guessed,
+                dt, q * dt**3 / 3.0, q, bridge_s, out.position, out.velocity, out.unseen_s, out.covariance,
+                predicted)
         return out, predicted
 
 
 @Kernel
-def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_position, q, bridge_s,
+def _kalman(position, velocity, unseen_s, covariance, measured, variance, guessed, dt, q_position, q, bridge_s,
             out_position, out_velocity, out_unseen_s, out_covariance, predicted):
     """One step of every person's (P,) joint tracks (P, J, ...): predicted dt seconds on, corrected by the
-    measurement where there is one, restarted where it is further than RESET_M off (but for a stray guess,
-    see the module's docstring), given up where unseen for longer than bridge_s[p]; predicted (P, J) says
-    where the value is a prediction. Element by element: a joint takes a few dozen scalar steps."""
+    measurement where there is one, restarted where it is further than RESET_M off (but for a stray or a
+    guessed measurement, see the module's docstring), given up where unseen for longer than bridge_s[p];
+    predicted (P, J) says where the value is a prediction. Element by element: a joint takes a few dozen
+    scalar steps."""
     n_people, n_joints = unseen_s.shape
     residual = np.empty(n_joints)
     for p in range(n_people):
@@ -140,13 +150,15 @@ def _kalman(position, velocity, unseen_s, covariance, measured, variance, dt, q_
             # Further off, a joint starts afresh: the person was confused with someone else, found again
             # somewhere new, or relabelled (the joint lies where its mirror joint was predicted). A limb's
             # joint far off a body otherwise where predicted, and not where its mirror was, is a tracker's
-            # bad guess (an inferred knee a metre out): the track goes on as predicted.
-            correct = seen and residual[j] <= RESET_M
+            # bad guess (an inferred knee a metre out): the track goes on as predicted. A joint placed from
+            # its parent is noisier still, and short of GUESS_RESET_M is smoothed as the guess it is.
             m = MIRROR[j]
             ox = mx - (position[p, m, 0] + velocity[p, m, 0] * step)
             oy = my - (position[p, m, 1] + velocity[p, m, 1] * step)
             oz = mz - (position[p, m, 2] + velocity[p, m, 2] * step)
-            relabelled = not math.sqrt(ox * ox + oy * oy + oz * oz) > RESET_M
+            relabelled = not math.sqrt(ox * ox + oy * oy + oz * oz) > RESET_M and m != j
+            noisy_guess = guessed[p, j] and steady and not relabelled and residual[j] <= GUESS_RESET_M
+            correct = seen and (residual[j] <= RESET_M or noisy_guess)
             stray = seen and not correct and steady and m != j and not relabelled and p00 < _STRAY_VARIANCE_M2
             unseen = 0.0 if seen else unseen_s[p, j] + step
             lost = unseen > bridge_s[p]
@@ -181,11 +193,12 @@ class OneEuroFilter:
     derivative_cutoff_hz: float = 1.0
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, guessed: np.ndarray, dt_s: np.ndarray,
+        bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         dt = np.maximum(dt_s, 1e-6)[:, None, None]
         seen = np.isfinite(measured).all(axis=-1)
-        known = np.linalg.norm(measured - tracks.position, axis=-1) <= RESET_M
+        known = np.linalg.norm(measured - tracks.position, axis=-1) <= np.where(guessed, GUESS_RESET_M, RESET_M)
         known |= ~seen & np.isfinite(tracks.position).all(axis=-1)
         follow, restart, coast = (seen & known)[..., None], (seen & ~known)[..., None], (~seen & known)[..., None]
         raw_velocity = (measured - tracks.position) / dt
@@ -211,7 +224,8 @@ class PassThrough:
     """No filtering: the fused positions as they are, and no bridging."""
 
     def update(
-        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, dt_s: np.ndarray, bridge_s: np.ndarray
+        self, tracks: Tracks, measured: np.ndarray, variance: np.ndarray, guessed: np.ndarray, dt_s: np.ndarray,
+        bridge_s: np.ndarray
     ) -> tuple[Tracks, np.ndarray]:
         return replace(tracks, position=measured.copy()), np.zeros(measured.shape[:2], dtype=bool)
 
