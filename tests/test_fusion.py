@@ -144,6 +144,25 @@ def test_a_view_whose_labels_stay_steady_keeps_its_mirror_decision_against_one_o
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - truth[LEFT_HAND]) < 0.01
 
 
+def test_a_settled_view_half_out_of_sight_keeps_its_decision_against_guessed_cues():
+    # The sensor at z = 4 sees the back of a person facing -Z and reports left and right swapped. Then the
+    # person is half out of its view: it guesses the hips and one leg only, too few limbs to show a jump, and
+    # that leg's knee, guessed bent backwards, reads as labels the right way round, frame after frame.
+    truth = standing(heading_deg=180.0)
+    sensors = [[0.0, 1.0, 4.0]]
+    fusion = settled(truth[MIRROR], sensors)
+    knee = joint_index("right_knee")
+    pose = truth.copy()
+    pose[knee, 2] += 0.08
+    half = np.zeros(N_JOINTS)
+    # As the tracker labels them: its left leg is the person's right.
+    half[[WAIST, joint_index("torso"), joint_index("neck"), joint_index("head"), joint_index("left_hip"),
+          joint_index("right_hip"), joint_index("left_knee"), joint_index("left_ankle")]] = 0.5
+    for k in range(10, 20):
+        fused = fusion(views([pose[MIRROR]], sensors, conf=half, t=k / 30))
+        assert np.linalg.norm(fused.positions[0, knee] - pose[knee]) < 0.01
+
+
 def test_a_tracker_that_swaps_its_labels_is_followed_at_once():
     truth = standing(heading_deg=180.0)
     sensors = [[0.0, 1.0, 0.0]]

@@ -7,7 +7,9 @@ the previous fused pose (which counts for much in a view that joins others settl
 takes over from a view gone, and not at all in a view's first frames on its own: that pose is its own
 decision); a cue read off inferred joints counts for a third. A tracker that changes its mind swaps the
 labels of the whole body from one frame to the next: where the limbs are clear enough to tell, that jump
-(or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user).
+(or its absence) is surer than any one frame's cues. The decision has hysteresis per (cell, user), and
+where the limbs show neither a jump nor its absence (too few of them, or guesses), only sure cues overturn a
+settled decision.
 
 The decision is one compiled pass over the (person, view) pairs: a few dozen scalar operations per pair,
 which as array operations on a hundred pairs would cost far more in numpy's per-call overhead than in
@@ -186,6 +188,11 @@ def _decide(pos, predicted, confidence, velocity, person, view, rows, now, bridg
             new_score = -_JUMP_SCORE if decided else _JUMP_SCORE
         else:
             decided = new_score < (_FLIP_SCORE if was else -_FLIP_SCORE)
+            # Limbs too few or too noisy to show a jump or its absence are mostly guesses (a view at its edge,
+            # the body half out of it): cues read off them that are short of sure do not overturn a settled
+            # decision.
+            if settled and not steady and abs(evidence) <= _SURE_EVIDENCE:
+                decided = was
         score[r], was_mirrored[r], last_s[r] = new_score, decided, now
         # A take-over the cues leave in doubt (the pose kept may face the old way of someone turning), or from
         # a view gone long enough for the person to have half turned (settle_s), is not settled at once: its
