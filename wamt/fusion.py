@@ -342,7 +342,7 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray, walk_m_s:
     left_of_heading = np.stack([heading[:, 2], np.zeros(speed.size), -heading[:, 0]], axis=-1)
     width = np.sqrt((across * across).sum(axis=-1))
     reversed_axis = ((speed > _WALKING_M_S)
-                 & ((across * left_of_heading).sum(axis=-1) < -_MIRRORED_COS * speed * width))
+                     & ((across * left_of_heading).sum(axis=-1) < -_MIRRORED_COS * speed * width))
     across = np.where(reversed_axis[:, None], left_of_heading, across)
     width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
     across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
