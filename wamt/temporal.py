@@ -9,7 +9,8 @@ was found again somewhere new, and smoothing towards it would only lag; but whil
 where predicted, a joint so far off and not where its mirror joint was predicted is a tracker's bad guess,
 and its track goes on as predicted for a few frames. A *guessed* measurement (placed from its parent joint,
 not seen) is noisier than that: while the body is where predicted, it restarts its joint only beyond
-``GUESS_RESET_M`` (or where its mirror joint was predicted), and is smoothed as a measurement short of it.
+``GUESS_RESET_M`` (or where its mirror joint was predicted), and is smoothed as a measurement short of it. The
+One Euro filter, which knows nothing of the body, takes GUESS_RESET_M for guesses throughout.
 """
 
 from __future__ import annotations
