@@ -335,17 +335,16 @@ def _as_one_body(tracks: Tracks, unseen: np.ndarray, dt_s: np.ndarray, walk_m_s:
     offsets = position[unseen] - position[unseen, _WAIST:_WAIST + 1]
     # The body's left-right axis along the floor, from its hips and shoulders.
     across = (offsets[:, _LEFT] - offsets[:, _RIGHT]).sum(axis=1) * _ALONG_FLOOR
+    width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
+    across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
     # A walker faces where they walk: a pose whose left lies on that way's right holds a tracker's last bad
     # guess (a body at a view's edge), and relaxes about the walker's midplane instead.
     heading = walk_m_s[unseen]
-    speed = np.sqrt((heading[:, ::2] ** 2).sum(axis=-1))
-    left_of_heading = np.stack([heading[:, 2], np.zeros(speed.size), -heading[:, 0]], axis=-1)
-    width = np.sqrt((across * across).sum(axis=-1))
-    reversed_axis = ((speed > _WALKING_M_S)
-                     & ((across * left_of_heading).sum(axis=-1) < -_MIRRORED_COS * speed * width))
+    speed = np.sqrt((heading[:, ::2] ** 2).sum(axis=-1, keepdims=True))
+    left_of_heading = np.stack([heading[:, 2], np.zeros(speed.shape[0]), -heading[:, 0]], axis=-1)
+    left_of_heading /= np.maximum(speed, 1e-9)
+    reversed_axis = (speed[:, 0] > _WALKING_M_S) & ((across * left_of_heading).sum(axis=-1) < -_MIRRORED_COS)
     across = np.where(reversed_axis[:, None], left_of_heading, across)
-    width = np.sqrt((across * across).sum(axis=-1, keepdims=True))
-    across = np.divide(across, width, out=np.full(across.shape, np.nan), where=width > 1e-9)
     mirrored = offsets[:, MIRROR]
     mirrored -= 2.0 * (mirrored * across[:, None]).sum(axis=-1, keepdims=True) * across[:, None]
     target = 0.5 * (offsets + mirrored)
