@@ -608,6 +608,30 @@ def test_the_filter_bridges_short_gaps_only():
     assert gone.position_confidence[0, HAND] == 0.0 or not np.isfinite(gone.positions[0, HAND]).all()
 
 
+def test_an_inferred_joint_far_off_its_seen_parent_is_placed_by_the_skeleton():
+    # A tracker's guess at a hip hidden at its view's edge can land a body's width out, beyond the other hip:
+    # held to its bone's length there, it would swap the leg with its mirror. Placed from the waist it hangs
+    # from, it is where a hip belongs. A guess near its bone's length stays as measured, and so does one far
+    # off a parent that no view sees clearly either: there is no sure joint to place it from.
+    truth = standing(heading_deg=0.0)
+    hip, other = joint_index("right_hip"), joint_index("left_hip")
+    assert PARENTS[hip] == WAIST
+    conf = np.ones(N_JOINTS)
+    conf[hip] = 0.5
+    far = truth.copy()
+    far[hip] = truth[other] + (truth[other] - truth[hip])
+    fused = WamtFusion(plain(complete_skeleton=True))(views([far], [[0.0, 1.0, 0.0]], conf=conf))
+    np.testing.assert_allclose(fused.positions[0, hip], truth[hip], atol=1e-9)
+    assert fused.position_confidence[0, hip] < 0.5
+    near = truth.copy()
+    near[hip] += [0.0, 0.0, 0.05]
+    kept = WamtFusion(plain(complete_skeleton=True))(views([near], [[0.0, 1.0, 0.0]], conf=conf))
+    np.testing.assert_allclose(kept.positions[0, hip], near[hip])
+    conf[WAIST] = 0.5
+    unsure = WamtFusion(plain(complete_skeleton=True))(views([far], [[0.0, 1.0, 0.0]], conf=conf))
+    np.testing.assert_allclose(unsure.positions[0, hip], far[hip])
+
+
 def below_the_view(truth, turn, rotations, no_rotation=()) -> Views:
     """A view of ``truth`` that sees neither the left ankle nor the left foot; every segment turned by ``turn``
     but those in ``rotations`` (joint: quaternion), and no rotation given for the joints ``no_rotation``."""

@@ -24,7 +24,9 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
 8. *complete_skeleton*: a joint no view holds, whose parent is there, is placed a bone's length (the
    profile's, else the rest pose's) from that parent, turned as the parent's rotation turns the rest
    pose: a guess for rigs that need every joint (feet below a near sensor's view, say), which the filter
-   smooths as a noisy measurement, reported with confidence 0.1 and weight 0.
+   smooths as a noisy measurement, reported with confidence 0.1 and weight 0. So is a joint only inferred
+   that lies much further from its clearly seen parent than the bone's length allows: a tracker's guess,
+   which can land a body's width out and swap a leg or an arm with its mirror.
 """
 
 from __future__ import annotations
@@ -227,6 +229,8 @@ class WamtFusion:
         held = np.isfinite(measured[..., 0])
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
+            held &= ~_off_their_bones(measured, fused_conf, lengths)
+            measured = np.where(held[..., None], measured, np.nan)
             measured, fused_conf, fused_var = _complete(
                 measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
         unseen = np.isnan(measured[..., 0]).all(axis=1)
@@ -520,6 +524,22 @@ _HOLD_ROUNDS = 3
 # A guessed joint's error: about a forearm's length. The rotation that places it may be an inferred
 # joint's, off by much, and the errors of guesses placed from guesses add up along the limb.
 _COMPLETED_NOISE_M = 0.3
+# How far off its bone's length an inferred joint may lie before the skeleton places it instead: half the
+# length and a few draws of an inferred joint's noise (a few centimetres, more far off the sensor).
+_BONE_STRETCH = 0.5
+_BONE_SLACK_M = 0.1
+
+
+def _off_their_bones(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(people, joints) bool: the joints no view sees clearly whose parent one does (conf (people, joints)),
+    further off that parent than a bone of the profile's length (lengths (people, bones), the rest pose's where
+    NaN) stretches or shrinks: a tracker's guess, which the skeleton places better."""
+    expected = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
+    length = np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
+    off = np.zeros(conf.shape, dtype=bool)
+    off[:, _BONE_CHILD] = (conf[:, _BONE_CHILD] < 1.0) & (conf[:, _BONE_PARENT] >= 1.0) & (
+        np.abs(length - expected) > _BONE_STRETCH * expected + _BONE_SLACK_M)
+    return off
 
 
 def _complete(
