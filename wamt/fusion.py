@@ -302,8 +302,7 @@ class WamtFusion:
     def _learn(self, rows: np.ndarray, pose: np.ndarray, conf: np.ndarray, now: float) -> None:
         """Collect the bone lengths of people still learning their profile; settle it after a while."""
         columns = self._people.columns
-        # The norm as np.linalg.norm takes it, without its checks.
-        lengths = np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
+        lengths = _bone_lengths_m(pose)
         sure = conf >= 1.0
         seen = sure[:, _BONE_CHILD] & sure[:, _BONE_PARENT]
         started = columns["profile_started_s"][rows]
@@ -525,20 +524,26 @@ _HOLD_ROUNDS = 3
 # joint's, off by much, and the errors of guesses placed from guesses add up along the limb.
 _COMPLETED_NOISE_M = 0.3
 # How far off its bone's length an inferred joint may lie before the skeleton places it instead: half the
-# length and a few draws of an inferred joint's noise (a few centimetres, more far off the sensor).
+# length and 0.1 m, about an inferred joint's noise at a Kinect's range and half a body's width.
 _BONE_STRETCH = 0.5
 _BONE_SLACK_M = 0.1
 
 
+def _bone_lengths_m(pose: np.ndarray) -> np.ndarray:
+    """(people, bones) metres: every bone's length in the poses (people, joints, 3), NaN where an end is."""
+    # The norm as np.linalg.norm takes it, without its checks.
+    return np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
+
+
 def _off_their_bones(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(people, joints) bool: the joints no view sees clearly whose parent one does (conf (people, joints)),
-    further off that parent than a bone of the profile's length (lengths (people, bones), the rest pose's where
-    NaN) stretches or shrinks: a tracker's guess, which the skeleton places better."""
+    """(people, joints) bool: the joints that no view sees clearly, hanging from a parent that one does (conf
+    (people, joints)), whose distance from it is off the bone's length (lengths (people, bones), the rest pose's
+    where NaN) by more than _BONE_STRETCH of it and _BONE_SLACK_M: a tracker's guess, which the skeleton places
+    better."""
     expected = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
-    length = np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
     off = np.zeros(conf.shape, dtype=bool)
     off[:, _BONE_CHILD] = (conf[:, _BONE_CHILD] < 1.0) & (conf[:, _BONE_PARENT] >= 1.0) & (
-        np.abs(length - expected) > _BONE_STRETCH * expected + _BONE_SLACK_M)
+        np.abs(_bone_lengths_m(pose) - expected) > _BONE_STRETCH * expected + _BONE_SLACK_M)
     return off
 
 
