@@ -609,17 +609,17 @@ def test_the_filter_bridges_short_gaps_only():
 
 
 def test_an_inferred_joint_far_off_its_seen_parent_is_placed_by_the_skeleton():
-    # A tracker's guess at a hip hidden at its view's edge can land a body's width out, beyond the other hip:
-    # held to its bone's length there, it would swap the leg with its mirror. Placed from the waist it hangs
-    # from, it is where a hip belongs. A guess near its bone's length stays as measured, and so does one far
-    # off a parent that no view sees clearly either: there is no sure joint to place it from.
+    # A tracker's guess at a hip hidden at its view's edge can land a body's width out: held to its bone's
+    # length there, the leg would hang from it askew. Placed from the waist it hangs from, it is where a hip
+    # belongs. A guess near its bone's length stays as measured, and so does one far off a parent that no view
+    # sees clearly either: there is no sure joint to place it from.
     truth = standing(heading_deg=0.0)
     hip, other = joint_index("right_hip"), joint_index("left_hip")
     assert PARENTS[hip] == WAIST
     conf = np.ones(N_JOINTS)
     conf[hip] = 0.5
     far = truth.copy()
-    far[hip] = truth[other] + (truth[other] - truth[hip])
+    far[hip] = truth[hip] + 2.0 * (truth[hip] - truth[other])
     fused = WamtFusion(plain(complete_skeleton=True))(views([far], [[0.0, 1.0, 0.0]], conf=conf))
     np.testing.assert_allclose(fused.positions[0, hip], truth[hip], atol=1e-9)
     assert fused.position_confidence[0, hip] < 0.5
@@ -630,6 +630,23 @@ def test_an_inferred_joint_far_off_its_seen_parent_is_placed_by_the_skeleton():
     conf[WAIST] = 0.5
     unsure = WamtFusion(plain(complete_skeleton=True))(views([far], [[0.0, 1.0, 0.0]], conf=conf))
     np.testing.assert_allclose(unsure.positions[0, hip], far[hip])
+
+
+def test_an_inferred_hip_on_the_other_side_of_the_seen_shoulders_is_placed_by_the_skeleton():
+    # A hip a view only infers, lying where the other hip is, is as far from the waist as a hip should be,
+    # but the shoulders that view sees clearly say it is on the wrong side; the leg below it would follow.
+    # Placed from the waist, it is where a hip belongs. Without clear shoulders there is nothing to tell.
+    truth = standing(heading_deg=0.0)
+    hip, other = joint_index("right_hip"), joint_index("left_hip")
+    conf = np.ones(N_JOINTS)
+    conf[hip] = 0.5
+    swapped = truth.copy()
+    swapped[hip] = truth[other]
+    fused = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
+    np.testing.assert_allclose(fused.positions[0, hip], truth[hip], atol=1e-9)
+    conf[joint_index("left_shoulder")] = 0.5
+    unsure = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
+    np.testing.assert_allclose(unsure.positions[0, hip], swapped[hip])
 
 
 def below_the_view(truth, turn, rotations, no_rotation=()) -> Views:
