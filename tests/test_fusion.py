@@ -632,21 +632,23 @@ def test_an_inferred_joint_far_off_its_seen_parent_is_placed_by_the_skeleton():
     np.testing.assert_allclose(unsure.positions[0, hip], far[hip])
 
 
-def test_an_inferred_hip_on_the_other_side_of_the_seen_shoulders_is_placed_by_the_skeleton():
+def test_an_inferred_hip_or_knee_on_the_other_side_of_the_seen_shoulders_is_placed_by_the_skeleton():
     # A hip a view only infers, lying where the other hip is, is as far from the waist as a hip should be,
     # but the shoulders that view sees clearly say it is on the wrong side; the leg below it would follow.
-    # Placed from the waist, it is where a hip belongs. Without clear shoulders there is nothing to tell.
+    # Placed from the waist, it is where a hip belongs; so is a knee inferred under the other hip. Without
+    # clear shoulders there is nothing to tell.
     truth = standing(heading_deg=0.0)
-    hip, other = joint_index("right_hip"), joint_index("left_hip")
-    conf = np.ones(N_JOINTS)
-    conf[hip] = 0.5
-    swapped = truth.copy()
-    swapped[hip] = truth[other]
-    fused = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
-    np.testing.assert_allclose(fused.positions[0, hip], truth[hip], atol=1e-9)
-    conf[joint_index("left_shoulder")] = 0.5
-    unsure = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
-    np.testing.assert_allclose(unsure.positions[0, hip], swapped[hip])
+    for joint, other in (("right_hip", "left_hip"), ("left_knee", "right_knee")):
+        joint, other = joint_index(joint), joint_index(other)
+        conf = np.ones(N_JOINTS)
+        conf[joint] = 0.5
+        swapped = truth.copy()
+        swapped[joint] = truth[other]
+        fused = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
+        np.testing.assert_allclose(fused.positions[0, joint], truth[joint], atol=1e-9)
+        conf[joint_index("left_shoulder")] = 0.5
+        unsure = WamtFusion(plain(complete_skeleton=True))(views([swapped], [[0.0, 1.0, 0.0]], conf=conf))
+        np.testing.assert_allclose(unsure.positions[0, joint], swapped[joint])
 
 
 def below_the_view(truth, turn, rotations, no_rotation=()) -> Views:

@@ -25,9 +25,9 @@ Each part can be switched off in :class:`FusionSettings` (and so in a rig's ``[m
    profile's, else the rest pose's) from that parent, turned as the parent's rotation turns the rest
    pose: a guess for rigs that need every joint (feet below a near sensor's view, say), which the filter
    smooths as a noisy measurement, reported with confidence 0.1 and weight 0. So is a joint only inferred
-   that lies much further from its clearly seen parent than the bone's length allows, or an inferred hip on
-   the other side of the waist than the clearly seen shoulders: a tracker's guess, which can land a body's
-   width out and swap a leg or an arm with its mirror.
+   that lies much further from its clearly seen parent than the bone's length allows, or an inferred hip or
+   knee on the other side of the waist than the clearly seen shoulders: a tracker's guess, which can land a
+   body's width out and swap a leg or an arm with its mirror.
 """
 
 from __future__ import annotations
@@ -59,7 +59,9 @@ _LEFT = np.array([joint_index(n) for n in ("left_hip", "left_shoulder")])
 _RIGHT = np.array([joint_index(n) for n in ("right_hip", "right_shoulder")])
 _WAIST = joint_index("waist")
 _LH, _RH = joint_index("left_hip"), joint_index("right_hip")
-_HIPS, _HIP_SIDE = np.array([_LH, _RH]), np.array([1.0, -1.0])
+# The hips and knees, and the side of the body each belongs on (+1 left).
+_HIPS_KNEES = np.array([joint_index(f"{s}_{j}") for j in ("hip", "knee") for s in ("left", "right")])
+_HIPS_KNEES_SIDE = np.array([1.0, -1.0, 1.0, -1.0])
 _SHOULDERS = np.array([joint_index("left_shoulder"), joint_index("right_shoulder")])
 _LEG_JOINTS = np.array([joint_index(f"{s}_{j}") for s in ("left", "right") for j in ("knee", "ankle", "foot")])
 _LEG_SIDE = np.array([1.0] * 3 + [-1.0] * 3)
@@ -233,7 +235,7 @@ class WamtFusion:
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
             held &= ~_off_their_bones(measured, fused_conf, lengths)
-            held &= ~_hips_on_the_wrong_side(measured, fused_conf)
+            held &= ~_legs_on_the_wrong_side(measured, fused_conf)
             measured = np.where(held[..., None], measured, np.nan)
             measured, fused_conf, fused_var = _complete(
                 measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
@@ -551,14 +553,15 @@ def _off_their_bones(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) ->
     return off
 
 
-def _hips_on_the_wrong_side(pose: np.ndarray, conf: np.ndarray) -> np.ndarray:
-    """(people, joints) bool: the hips no view sees clearly that lie on the other side of the waist than the
-    shoulders, seen clearly, put them (pose (people, joints, 3), conf (people, joints)): a tracker's guess, which
-    the skeleton places better. A swapped hip takes its leg along to the other side."""
+def _legs_on_the_wrong_side(pose: np.ndarray, conf: np.ndarray) -> np.ndarray:
+    """(people, joints) bool: the hips and knees no view sees clearly that lie on the other side of the waist
+    than the shoulders, seen clearly, put them (pose (people, joints, 3), conf (people, joints)): a tracker's
+    guess, which the skeleton places better. A leg on the wrong side is its mirror's."""
     across = (pose[:, _SHOULDERS[0]] - pose[:, _SHOULDERS[1]]) * _ALONG_FLOOR
-    side = _HIP_SIDE * ((pose[:, _HIPS] - pose[:, _WAIST, None]) * across[:, None]).sum(axis=-1)
+    side = _HIPS_KNEES_SIDE * ((pose[:, _HIPS_KNEES] - pose[:, _WAIST, None]) * across[:, None]).sum(axis=-1)
     out = np.zeros(conf.shape, dtype=bool)
-    out[:, _HIPS] = (conf[:, _SHOULDERS] >= 1.0).all(axis=1)[:, None] & (conf[:, _HIPS] < 1.0) & (side < 0.0)
+    out[:, _HIPS_KNEES] = ((conf[:, _SHOULDERS] >= 1.0).all(axis=1)[:, None] & (conf[:, _HIPS_KNEES] < 1.0)
+                           & (side < 0.0))
     return out
 
 
