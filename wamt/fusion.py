@@ -234,9 +234,11 @@ class WamtFusion:
         held = np.isfinite(measured[..., 0])
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
-            held &= ~_off_their_bones(measured, fused_conf, lengths)
-            held &= ~_legs_on_the_wrong_side(measured, fused_conf)
-            measured = np.where(held[..., None], measured, np.nan)
+            astray = _off_their_bones(measured, fused_conf, lengths) | _legs_on_the_wrong_side(
+                measured, fused_conf)
+            if astray.any():  # mostly not: the skeleton places these guesses as it places joints no view holds
+                held &= ~astray
+                measured = np.where(astray[..., None], np.nan, measured)
             measured, fused_conf, fused_var = _complete(
                 measured, fused_conf, fused_var, fused_rot, fused_rconf, lengths)
         unseen = np.isnan(measured[..., 0]).all(axis=1)
