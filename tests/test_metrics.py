@@ -40,6 +40,7 @@ def _trace(
     views: np.ndarray | None = None,
     times_s: np.ndarray | None = None,
     emitted_s: np.ndarray | None = None,
+    tracked: np.ndarray | None = None,
 ) -> EvalTrace:
     n_frames, n_people = truth.shape[:2]
     times = np.arange(n_frames) / RATE_HZ if times_s is None else times_s
@@ -53,6 +54,7 @@ def _trace(
         truth=truth,
         views=np.ones((n_frames, n_people), dtype=np.int64) if views is None else views,
         nearest_sensor_m=np.full((n_frames, n_people), 2.0),
+        tracked=tracked,
     )
 
 
@@ -125,6 +127,19 @@ def test_completeness_and_error_ignore_frames_no_sensor_sees():
     result = score(_trace(positions, truth, views=views, confidence=confidence))
     assert result["completeness"] == 1.0
     assert result["mpjpe_mm"] == 0.0
+
+
+def test_tracked_completeness_leaves_out_frames_no_tracker_reported_the_person():
+    truth = _walking_truth_m(10)
+    confidence = np.ones(truth.shape[:3])
+    confidence[:4] = 0.0  # too close for any tracker: in view, but nobody reported
+    confidence[8, :, :6] = 0.0  # reported, but the fusion lost six joints
+    tracked = np.ones((10, 1), dtype=bool)
+    tracked[:4] = False
+    result = score(_trace(truth.copy(), truth, confidence=confidence, tracked=tracked))
+    assert result["completeness"] == pytest.approx(1.0 - (4 * 24 + 6) / (10 * 24))
+    assert result["completeness_tracked"] == pytest.approx(1.0 - 6 / (6 * 24))
+    assert math.isnan(score(_trace(truth.copy(), truth))["completeness_tracked"])
 
 
 def test_multiview_error_uses_only_frames_with_two_views():

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +41,8 @@ class EvalTrace:
     truth: (F, P, J, 3) metres, the true joint positions at ``times_s``.
     views: (F, P) int64 number of sensors whose view holds the true person's torso (in FOV and range).
     nearest_sensor_m: (F, P) distance from the true torso to the nearest sensor, metres.
+    tracked: (F, P) bool, whether a cell's tracker reported the true person then (a cell frame still valid
+    at the output's emission held a user within the match gate), or None where not known.
     """
 
     strategy: str
@@ -52,6 +54,7 @@ class EvalTrace:
     truth: np.ndarray
     views: np.ndarray
     nearest_sensor_m: np.ndarray
+    tracked: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -134,13 +137,14 @@ def evaluate(
     for name in strategies:
         if first is None:
             run = first = _run(scenario, scenario.rig.make_strategy(name), name, progress)
+            cells = _CellViews(scenario, first)
         else:
             run = _replay(scenario, scenario.rig.make_strategy(name), first)
-        traces.append(_trace(name, [f for _, f in run.outputs], [e for e, _ in run.outputs], truth))
+        traces.append(_trace(name, run.outputs, truth, cells))
         if progress is not None:
             progress(name, 1.0)
     if first is not None:
-        traces.insert(1, _best_single(scenario, first, truth))
+        traces.insert(1, _best_single(first, truth, cells))
     return traces, scenario_map(scenario, sim)
 
 
@@ -235,7 +239,30 @@ class _Truth:
         return views, distance
 
 
-def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) -> EvalTrace:
+class _CellViews:
+    """The cell frames of a run as a node holds them: at a given instant, the latest valid frame of each cell
+    that shows someone, in world coordinates."""
+
+    def __init__(self, scenario: Scenario, run: _Run) -> None:
+        self._world_from = scenario.rig.world_from_cell()
+        self._valid_s = node_module.VALID_PERIODS / scenario.rig.rate_hz
+        self._arrivals = run.arrivals
+
+    def at(self, instants: Sequence[float]) -> Iterator[list[Frame]]:
+        """Per instant (Unix seconds, in increasing order), the frames then."""
+        latest: dict[str, tuple[float, Frame]] = {}
+        arrivals = iter(self._arrivals)
+        pending = next(arrivals, None)
+        for instant in instants:
+            while pending is not None and pending[0] <= instant:
+                arrived, frame = pending
+                latest[frame.cell] = (arrived, transform_frame(frame, self._world_from[frame.cell]))
+                pending = next(arrivals, None)
+            yield [f for t, f in latest.values() if t >= instant - self._valid_s and not f.is_empty]
+
+
+def _trace(name: str, outputs: list[tuple[float, Frame]], truth: _Truth, cells: _CellViews) -> EvalTrace:
+    frames, emitted = [f for _, f in outputs], [e for e, _ in outputs]
     n_frames, n_people = len(frames), len(truth.sim.world.people)
     positions = np.full((n_frames, n_people, N_JOINTS, 3), np.nan)
     confidence = np.zeros((n_frames, n_people, N_JOINTS))
@@ -250,9 +277,14 @@ def _trace(name: str, frames: list[Frame], emitted: list[float], truth: _Truth) 
         ids[k, rows] = frame.user_ids[cols]
         previous = np.where(ids[k] >= 0, ids[k], previous)
     views, nearest = truth.views(true_p)
+    tracked = np.zeros((n_frames, n_people), dtype=bool)
+    for k, held in enumerate(cells.at(emitted)):
+        if held:  # the truth at the newest view's time, as best-single pairs them
+            true_at = truth.at(max(f.timestamp for f in held))
+            tracked[k] = np.any([(_view_errors_m(f, true_at) <= _MATCH_GATE_M).any(axis=0) for f in held], axis=0)
     times = np.array([f.timestamp for f in frames]) - EPOCH_S
     emitted_s = np.asarray(emitted) - EPOCH_S
-    return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest)
+    return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest, tracked)
 
 
 def _match(truth_p: np.ndarray, frame: Frame, previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -271,23 +303,20 @@ def _match(truth_p: np.ndarray, frame: Frame, previous: np.ndarray) -> tuple[np.
     return rows[keep], cols[keep]
 
 
-def _best_single(scenario: Scenario, run: _Run, truth: _Truth) -> EvalTrace:
+def _best_single(run: _Run, truth: _Truth, cells: _CellViews) -> EvalTrace:
     """The oracle baseline: at each output instant, per person, the single cell view nearest the truth."""
-    rig = scenario.rig
-    world_from = rig.world_from_cell()
-    valid_s = node_module.VALID_PERIODS / rig.rate_hz
-    latest: dict[str, tuple[float, Frame]] = {}
-    arrivals = iter(run.arrivals)
-    pending = next(arrivals, None)
-    chosen: list[tuple[float, Frame]] = []
-    for emitted, _ in run.outputs:
-        while pending is not None and pending[0] <= emitted:
-            latest[pending[1].cell] = (pending[0], transform_frame(pending[1], world_from[pending[1].cell]))
-            pending = next(arrivals, None)
-        views = [f for t, f in latest.values() if t >= emitted - valid_s and not f.is_empty]
-        chosen.append((emitted, _closest_views(views, truth)))
-    chosen = _advancing(chosen)
-    return _trace("best-single", [f for _, f in chosen], [e for e, _ in chosen], truth)
+    instants = [emitted for emitted, _ in run.outputs]
+    chosen = [(emitted, _closest_views(views, truth)) for emitted, views in zip(instants, cells.at(instants))]
+    return _trace("best-single", _advancing(chosen), truth, cells)
+
+
+def _view_errors_m(frame: Frame, true_p: np.ndarray) -> np.ndarray:
+    """(users, people) the mean distance of each user's joints in a world frame from each true person's
+    (true_p: (people, J, 3)), inf where they share no known joint."""
+    distance = np.linalg.norm(frame.positions[:, None] - true_p[None], axis=-1)
+    seen = np.isfinite(distance)
+    error = np.where(seen, distance, 0.0).sum(axis=-1) / np.maximum(seen.sum(axis=-1), 1)
+    return np.where(seen.any(axis=-1), error, np.inf)
 
 
 def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
@@ -298,12 +327,8 @@ def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
     true_p = truth.at(timestamp)
     best: dict[int, tuple[float, Frame, int]] = {}
     for frame in views:
-        # (users, people) mean joint error of each user as each true person; a view's users are far
-        # enough apart that the nearest true person is the right one.
-        distance = np.linalg.norm(frame.positions[:, None] - true_p[None], axis=-1)
-        seen = np.isfinite(distance)
-        error = np.where(seen, distance, 0.0).sum(axis=-1) / np.maximum(seen.sum(axis=-1), 1)
-        error = np.where(seen.any(axis=-1), error, np.inf)
+        # A view's users are far enough apart that the nearest true person is the right one.
+        error = _view_errors_m(frame, true_p)
         for user, person in enumerate(np.argmin(error, axis=1)):
             e = error[user, person]
             if e <= _MATCH_GATE_M and (person not in best or e < best[person][0]):

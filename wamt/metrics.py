@@ -68,6 +68,7 @@ _COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("pck50", "PCK@50 mm", "{:.3f}"),
     ("pck100", "PCK@100 mm", "{:.3f}"),
     ("completeness", "complete", "{:.4f}"),
+    ("completeness_tracked", "complete (tracked)", "{:.4f}"),
     ("jitter_mm_s2", "jitter mm/s²", "{:.0f}"),
     ("lr_swap_rate", "L/R swaps", "{:.5f}"),
     ("bone_length_cv", "bone CV", "{:.3f}"),
@@ -95,6 +96,8 @@ def validate_trace(trace: EvalTrace) -> None:
         "views": (n_frames, n_people),
         "nearest_sensor_m": (n_frames, n_people),
     }
+    if trace.tracked is not None:
+        expected["tracked"] = (n_frames, n_people)
     for name, shape in expected.items():
         actual = np.shape(getattr(trace, name))
         if actual != shape:
@@ -159,6 +162,16 @@ def pck(trace: EvalTrace, threshold_mm: float) -> float:
 def completeness(trace: EvalTrace) -> float:
     """Share of true joints present in the output, over frames where >= 1 sensor sees the torso."""
     return float(_masked_mean(_present(trace).astype(np.float64), _seen(trace)))
+
+
+def completeness_tracked(trace: EvalTrace) -> float:
+    """Share of true joints present in the output, over frames where a cell's tracker reported the person:
+    what the fusion lost of what it was given, without the rig's blind spots (a person whose torso is in view
+    but who is too close for the tracker to fit a body, say); NaN where the trace does not know."""
+    if trace.tracked is None:
+        return math.nan
+    given = trace.tracked[:, :, None] & np.isfinite(trace.truth).all(axis=-1)
+    return float(_masked_mean(_present(trace).astype(np.float64), given))
 
 
 def jitter_mm_s2(trace: EvalTrace) -> float:
@@ -286,6 +299,7 @@ def score(trace: EvalTrace) -> dict[str, float | dict[str, float]]:
         "pck50": pck(trace, 50.0),
         "pck100": pck(trace, 100.0),
         "completeness": completeness(trace),
+        "completeness_tracked": completeness_tracked(trace),
         "jitter_mm_s2": jitter_mm_s2(trace),
         "lr_swap_rate": lr_swap_rate(trace),
         "bone_length_cv": bone_length_cv(trace),
