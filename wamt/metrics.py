@@ -166,8 +166,9 @@ def completeness(trace: EvalTrace) -> float:
 
 def completeness_tracked(trace: EvalTrace) -> float:
     """Share of true joints present in the output, over frames where a cell's tracker reported the person:
-    what the fusion lost of what it was given, without the rig's blind spots (a person whose torso is in view
-    but who is too close for the tracker to fit a body, say); NaN where the trace does not know."""
+    what the fusion dropped of what it was given. Unlike ``completeness`` it leaves out the rig's blind spots
+    (a torso in view, too close for the tracker to fit a body) and takes in a tracker's glimpses of someone
+    whose torso is just beyond its view's edge; NaN where the trace does not know."""
     if trace.tracked is None:
         return math.nan
     given = trace.tracked[:, :, None] & np.isfinite(trace.truth).all(axis=-1)

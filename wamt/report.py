@@ -194,7 +194,8 @@ _DEFINITIONS = """\
   *MPJPE ≥2 views*).
 - *PCK@50/100 mm*: share of true joints whose output is present and within 50 / 100 mm (missing = miss).
   *complete*: share of true joints present. *complete (tracked)*: the same over the frames in which a
-  cell's tracker reported the person, so that what the fusion lost shows apart from what no tracker held.
+  cell's tracker reported the person (in view, or inferred beyond its edge): what the fusion dropped of what
+  it was given, apart from what no tracker held.
 - *jitter*: mean norm of the second time derivative of the error (output - truth), over runs of frames in
   which the joint is present; the true motion cancels, so this measures noise.
 - *L/R swaps*: share of output frames in which the arms or the legs, summed over the whole limb, lie
