@@ -234,8 +234,7 @@ class WamtFusion:
         held = np.isfinite(measured[..., 0])
         if s.complete_skeleton:
             lengths = self._people.columns["bone_lengths_m"][rows]
-            astray = _off_their_bones(measured, fused_conf, lengths) | _legs_on_the_wrong_side(
-                measured, fused_conf)
+            astray = _astray(measured, fused_conf, lengths)
             if astray.any():  # mostly not: the skeleton places these guesses as it places joints no view holds
                 held &= ~astray
                 measured = np.where(astray[..., None], np.nan, measured)
@@ -249,7 +248,7 @@ class WamtFusion:
         seen_from = np.where(np.isnan(person["seen_from_s"]) | back, now, person["seen_from_s"])
         seen_until = np.where(unseen, person["seen_until_s"], now)
         bridge_s = np.minimum(np.where(unseen, s.bridge_hidden_s, s.bridge_s),
-                              np.nan_to_num(seen_until - seen_from))
+                              _zero_where_nan(seen_until - seen_from))
         fused_before = self._fused_before(views)
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
@@ -433,13 +432,33 @@ def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     return held.any(axis=1) & ~(held & ~views[None, :, None]).any(axis=1)
 
 
+def _zero_where_nan(a: np.ndarray) -> np.ndarray:
+    return np.where(np.isnan(a), 0.0, a)
+
+
 def _unless_turning(velocity_m_s: np.ndarray, waist_m_s: np.ndarray) -> np.ndarray:
     """(P, 3) the smoothed velocities, zero for people whose waist's filtered velocity (P, 3) points more than
     _TURNING_DEG away from it: they are turning, and where they walked no longer tells where they face."""
-    smoothed, waist = velocity_m_s[:, ::2], np.nan_to_num(waist_m_s[:, ::2])  # along the floor
-    smoothed_speed, waist_speed = np.linalg.norm(smoothed, axis=-1), np.linalg.norm(waist, axis=-1)
-    apart = (smoothed * waist).sum(axis=-1) < math.cos(math.radians(_TURNING_DEG)) * smoothed_speed * waist_speed
-    return np.where(((waist_speed > _TURNING_M_S) & apart)[:, None], 0.0, velocity_m_s)
+    out = np.empty(velocity_m_s.shape)
+    _zero_if_turning(velocity_m_s, waist_m_s, out)
+    return out
+
+
+_TURNING_COS = math.cos(math.radians(_TURNING_DEG))
+
+
+@Kernel
+def _zero_if_turning(velocity_m_s, waist_m_s, out):
+    """:func:`_unless_turning` into out (P, 3), a person at a time, along the floor; an unknown waist velocity
+    counts as none."""
+    for p in range(out.shape[0]):
+        sx, sz = velocity_m_s[p, 0], velocity_m_s[p, 2]
+        wx = waist_m_s[p, 0] if not math.isnan(waist_m_s[p, 0]) else 0.0
+        wz = waist_m_s[p, 2] if not math.isnan(waist_m_s[p, 2]) else 0.0
+        smoothed_speed, waist_speed = math.sqrt(sx * sx + sz * sz), math.sqrt(wx * wx + wz * wz)
+        turning = waist_speed > _TURNING_M_S and sx * wx + sz * wz < _TURNING_COS * smoothed_speed * waist_speed
+        for axis in range(3):
+            out[p, axis] = 0.0 if turning else velocity_m_s[p, axis]
 
 
 def _followed(velocity_m_s: np.ndarray, followed: np.ndarray, tracks: Tracks) -> np.ndarray:
@@ -543,28 +562,41 @@ def _bone_lengths_m(pose: np.ndarray) -> np.ndarray:
     return np.sqrt(np.square(pose[:, _BONE_CHILD] - pose[:, _BONE_PARENT]).sum(axis=-1))
 
 
-def _off_their_bones(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(people, joints) bool: the joints that no view sees clearly, hanging from a parent that one does (conf
-    (people, joints)), whose distance from it is off the bone's length (lengths (people, bones), the rest pose's
-    where NaN) by more than _BONE_STRETCH of it and _BONE_SLACK_M: a tracker's guess, which the skeleton places
-    better."""
-    expected = np.where(np.isfinite(lengths), lengths, _REST_LENGTHS_M)
-    off = np.zeros(conf.shape, dtype=bool)
-    off[:, _BONE_CHILD] = (conf[:, _BONE_CHILD] < 1.0) & (conf[:, _BONE_PARENT] >= 1.0) & (
-        np.abs(_bone_lengths_m(pose) - expected) > _BONE_STRETCH * expected + _BONE_SLACK_M)
-    return off
-
-
-def _legs_on_the_wrong_side(pose: np.ndarray, conf: np.ndarray) -> np.ndarray:
-    """(people, joints) bool: the hips and knees no view sees clearly that lie on the other side of the waist
-    than the shoulders, seen clearly, put them (pose (people, joints, 3), conf (people, joints)): a tracker's
-    guess, which the skeleton places better. A leg on the wrong side is its mirror's."""
-    across = (pose[:, _SHOULDERS[0]] - pose[:, _SHOULDERS[1]]) * _ALONG_FLOOR
-    side = _HIPS_KNEES_SIDE * ((pose[:, _HIPS_KNEES] - pose[:, _WAIST, None]) * across[:, None]).sum(axis=-1)
-    out = np.zeros(conf.shape, dtype=bool)
-    out[:, _HIPS_KNEES] = ((conf[:, _SHOULDERS] >= 1.0).all(axis=1)[:, None] & (conf[:, _HIPS_KNEES] < 1.0)
-                           & (side < 0.0))
+def _astray(pose: np.ndarray, conf: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(people, joints) bool: the tracker's guesses that the skeleton places better (pose (people, joints, 3),
+    conf (people, joints), lengths (people, bones), the rest pose's where NaN). Two kinds, both of joints no view
+    sees clearly: one hanging from a parent that a view does, whose distance from it is off the bone's length
+    by more than _BONE_STRETCH of it and _BONE_SLACK_M; and a hip or knee on the other side of the waist than
+    the shoulders, seen clearly, put it (a leg on the wrong side is its mirror's)."""
+    out = np.zeros(conf.shape, dtype=np.bool_)
+    _find_astray(pose, conf, lengths, out)
     return out
+
+
+@Kernel
+def _find_astray(pose, conf, lengths, out):
+    """:func:`_astray` into out, a person at a time: a dozen array calls on a few people would cost more than
+    the arithmetic."""
+    for p in range(out.shape[0]):
+        for b in range(_BONE_CHILD.size):
+            child, parent = _BONE_CHILD[b], _BONE_PARENT[b]
+            if conf[p, child] < 1.0 and conf[p, parent] >= 1.0:
+                expected = lengths[p, b] if math.isfinite(lengths[p, b]) else _REST_LENGTHS_M[b]
+                dx = pose[p, child, 0] - pose[p, parent, 0]
+                dy = pose[p, child, 1] - pose[p, parent, 1]
+                dz = pose[p, child, 2] - pose[p, parent, 2]
+                out[p, child] = abs(math.sqrt(dx * dx + dy * dy + dz * dz) - expected) > (
+                    _BONE_STRETCH * expected + _BONE_SLACK_M)
+        if not (conf[p, _SHOULDERS[0]] >= 1.0 and conf[p, _SHOULDERS[1]] >= 1.0):
+            continue
+        across_x = pose[p, _SHOULDERS[0], 0] - pose[p, _SHOULDERS[1], 0]
+        across_z = pose[p, _SHOULDERS[0], 2] - pose[p, _SHOULDERS[1], 2]
+        for k in range(_HIPS_KNEES.size):
+            joint = _HIPS_KNEES[k]
+            side = ((pose[p, joint, 0] - pose[p, _WAIST, 0]) * across_x
+                    + (pose[p, joint, 2] - pose[p, _WAIST, 2]) * across_z)
+            if conf[p, joint] < 1.0 and _HIPS_KNEES_SIDE[k] * side < 0.0:
+                out[p, joint] = True
 
 
 def _complete(
