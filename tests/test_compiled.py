@@ -17,8 +17,8 @@ from wamt.scenario import load_scenario
 from wamt.warmup import warm_up
 
 KERNELS = [node._arrange, mirror._decide, joint_fusion._fuse, temporal._kalman, fusion._hold, fusion._place,
-           fusion._follow, identity._centres, identity._nearest, identity._move, identity._sizes_into,
-           identity._learn_sizes, identity._confirm_clear]
+           fusion._follow, fusion._find_astray, fusion._zero_if_turning, fusion._relabel, identity._centres,
+           identity._nearest, identity._move, identity._sizes_into, identity._learn_sizes, identity._confirm_clear]
 
 
 def test_every_entry_point_is_a_kernel_and_warm_up_compiles_each_once():
