@@ -279,9 +279,11 @@ def _trace(name: str, outputs: list[tuple[float, Frame]], truth: _Truth, cells: 
     views, nearest = truth.views(true_p)
     tracked = np.zeros((n_frames, n_people), dtype=bool)
     for k, held in enumerate(cells.at(emitted)):
-        if held:  # the truth at the newest view's time, as best-single pairs them
+        if held:  # paired as best-single pairs them: at the newest view's time, each user with its nearest
             true_at = truth.at(max(f.timestamp for f in held))
-            tracked[k] = np.any([(_view_errors_m(f, true_at) <= _MATCH_GATE_M).any(axis=0) for f in held], axis=0)
+            for frame in held:
+                person, error = _nearest_people(frame, true_at)
+                tracked[k, person[error <= _MATCH_GATE_M]] = True
     times = np.array([f.timestamp for f in frames]) - EPOCH_S
     emitted_s = np.asarray(emitted) - EPOCH_S
     return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest, tracked)
@@ -310,13 +312,16 @@ def _best_single(run: _Run, truth: _Truth, cells: _CellViews) -> EvalTrace:
     return _trace("best-single", _advancing(chosen), truth, cells)
 
 
-def _view_errors_m(frame: Frame, true_p: np.ndarray) -> np.ndarray:
-    """(users, people) the mean distance of each user's joints in a world frame from each true person's
-    (true_p: (people, J, 3)), inf where they share no known joint."""
+def _nearest_people(frame: Frame, true_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(users,) the true person (of true_p: (people, J, 3)) nearest each user of a world frame, and the mean
+    distance of their joints, metres, inf where they share no known joint. A view's users are far enough
+    apart that the nearest true person is the right one."""
     distance = np.linalg.norm(frame.positions[:, None] - true_p[None], axis=-1)
     seen = np.isfinite(distance)
     error = np.where(seen, distance, 0.0).sum(axis=-1) / np.maximum(seen.sum(axis=-1), 1)
-    return np.where(seen.any(axis=-1), error, np.inf)
+    error = np.where(seen.any(axis=-1), error, np.inf)
+    person = np.argmin(error, axis=1)
+    return person, error[np.arange(person.size), person]
 
 
 def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
@@ -327,10 +332,7 @@ def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
     true_p = truth.at(timestamp)
     best: dict[int, tuple[float, Frame, int]] = {}
     for frame in views:
-        # A view's users are far enough apart that the nearest true person is the right one.
-        error = _view_errors_m(frame, true_p)
-        for user, person in enumerate(np.argmin(error, axis=1)):
-            e = error[user, person]
+        for user, (person, e) in enumerate(zip(*_nearest_people(frame, true_p))):
             if e <= _MATCH_GATE_M and (person not in best or e < best[person][0]):
                 best[int(person)] = (float(e), frame, user)
     if not best:
