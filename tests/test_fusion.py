@@ -446,6 +446,22 @@ def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile():
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 
+def test_someone_found_again_behind_where_they_vanished_turned_round_meanwhile():
+    # A walker heading +X, watched from ahead, walks out of sight for 1.2 s and is found 0.2 m short of where
+    # they were last placed: they walked on, turned round and came back, too little on the whole for a pace.
+    # The sensor ahead sees their back now, its tracker swaps their labels; legs out of view, arms straight.
+    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
+    sensors = [[4.0, 1.0, 0.0]]
+    for k in range(30):
+        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
+        fusion(views([pose], sensors, t=k / 30))
+    no_legs = np.ones(N_JOINTS)
+    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
+    back = standing(waist=(pose[WAIST, 0] - 0.2, 1.0, 0.0), heading_deg=270.0)
+    fused = fusion(views([back[MIRROR]], sensors, conf=no_legs, t=29 / 30 + 1.2, local_ids=[[2]]))
+    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
+
+
 def test_a_tracker_that_turns_its_labels_with_the_person_is_corrected_within_a_few_frames():
     # The person turns round from facing the sensor (-Z) to facing away in one frame, and the tracker
     # swaps its labels as it does: the limbs stay where they were labelled, so no jump shows, but the

@@ -205,9 +205,14 @@ class WamtFusion:
         if back.any():
             # They most likely walk the way they went meanwhile: on past what hid them, or back from a wall they
             # turned at; from where they were last placed to where the views see them, along the floor. (Who
-            # walked on and then turned round is taken to walk on, until the cues say otherwise.)
+            # walked on and then turned round is taken to walk on, until the cues say otherwise, unless found
+            # behind where they were last placed: then they walk back the way they came, as fast; the little
+            # they moved on the whole would say they stand.)
             gap = _gap_velocity(person["position"][:, _WAIST], views, dt_s)
             went = back & np.isfinite(gap).all(axis=1)
+            walked = np.sqrt((velocity[:, ::2] ** 2).sum(axis=1)) > _WALKING_M_S
+            came_back = went & walked & ((gap * velocity).sum(axis=1) < 0.0)
+            gap = np.where(came_back[:, None], -velocity * _ALONG_FLOOR, gap)
             velocity = np.where(back[:, None], np.where(went[:, None], gap, 0.0), velocity)
             # As if seen walking so for two merges: the filter, which starts afresh, then takes over.
             followed = np.where(back, np.where(went, 2, 0), followed)
