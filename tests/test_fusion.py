@@ -430,10 +430,13 @@ def test_a_view_on_its_own_goes_by_its_own_pace_not_the_pace_kept_for_someone_ou
     assert max(errors_m[4:]) < 0.05, np.round(errors_m, 2)
 
 
-def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile():
-    # A walker heading +X, watched from ahead, is lost for 0.6 s and found 0.5 m back where they came from,
+@pytest.mark.parametrize("gap_s, back_m", [(0.6, 0.5), (1.2, 0.2)])
+def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile(gap_s, back_m):
+    # A walker heading +X, watched from ahead, is lost for gap_s and found back_m back where they came from,
     # turned round: the sensor ahead now sees their back and its tracker swaps their labels. Legs out of
-    # view, arms straight: from the first frame, only the way they went while unseen tells.
+    # view, arms straight: from the first frame, only the way they went while unseen tells. After 0.6 s,
+    # 0.5 m back is a walk; after 1.2 s, 0.2 m back is too little for one: they walked on, turned round and
+    # came back.
     fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
     sensors = [[4.0, 1.0, 0.0]]
     for k in range(30):
@@ -441,24 +444,8 @@ def test_someone_back_after_a_gap_walks_the_way_they_went_meanwhile():
         fusion(views([pose], sensors, t=k / 30))
     no_legs = np.ones(N_JOINTS)
     no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
-    back = standing(waist=(pose[WAIST, 0] - 0.5, 1.0, 0.0), heading_deg=270.0)
-    fused = fusion(views([back[MIRROR]], sensors, conf=no_legs, t=29 / 30 + 0.6, local_ids=[[2]]))
-    assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
-
-
-def test_someone_found_again_behind_where_they_vanished_turned_round_meanwhile():
-    # A walker heading +X, watched from ahead, walks out of sight for 1.2 s and is found 0.2 m short of where
-    # they were last placed: they walked on, turned round and came back, too little on the whole for a pace.
-    # The sensor ahead sees their back now, its tracker swaps their labels; legs out of view, arms straight.
-    fusion = WamtFusion(plain(unmirror=True, filter="kalman"))
-    sensors = [[4.0, 1.0, 0.0]]
-    for k in range(30):
-        pose = standing(waist=(-2.0 + 1.2 * k / 30, 1.0, 0.0), heading_deg=90.0)
-        fusion(views([pose], sensors, t=k / 30))
-    no_legs = np.ones(N_JOINTS)
-    no_legs[[joint_index(f"{side}_{j}") for side in ("left", "right") for j in ("knee", "ankle", "foot")]] = 0.0
-    back = standing(waist=(pose[WAIST, 0] - 0.2, 1.0, 0.0), heading_deg=270.0)
-    fused = fusion(views([back[MIRROR]], sensors, conf=no_legs, t=29 / 30 + 1.2, local_ids=[[2]]))
+    back = standing(waist=(pose[WAIST, 0] - back_m, 1.0, 0.0), heading_deg=270.0)
+    fused = fusion(views([back[MIRROR]], sensors, conf=no_legs, t=29 / 30 + gap_s, local_ids=[[2]]))
     assert np.linalg.norm(fused.positions[0, LEFT_HAND] - back[LEFT_HAND]) < 0.05
 
 

@@ -136,6 +136,7 @@ _COAST_S = 0.5
 # A waist going this much off the smoothed velocity, this fast (a walk, not a stop's shuffle), is turning.
 _TURNING_DEG = 60.0
 _TURNING_M_S = 0.4
+_TURNING_COS = math.cos(math.radians(_TURNING_DEG))
 # How long out of the merge a person's pose and velocity still tell where they face: a walker turns round in
 # under a second, so after a quarter of one they may face a good way off.
 _TURN_MEMORY_S = 0.25
@@ -252,8 +253,9 @@ class WamtFusion:
         # they were seen.
         seen_from = np.where(np.isnan(person["seen_from_s"]) | back, now, person["seen_from_s"])
         seen_until = np.where(unseen, person["seen_until_s"], now)
+        seen_for_s = seen_until - seen_from
         bridge_s = np.minimum(np.where(unseen, s.bridge_hidden_s, s.bridge_s),
-                              _zero_where_nan(seen_until - seen_from))
+                              np.where(np.isnan(seen_for_s), 0.0, seen_for_s))
         fused_before = self._fused_before(views)
         if fused_before.any():
             fused_var = np.where(_only_held_by(fused_before, pconf), fused_var * _FUSED_BEFORE_VARIANCE_FACTOR,
@@ -437,19 +439,12 @@ def _only_held_by(views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     return held.any(axis=1) & ~(held & ~views[None, :, None]).any(axis=1)
 
 
-def _zero_where_nan(a: np.ndarray) -> np.ndarray:
-    return np.where(np.isnan(a), 0.0, a)
-
-
 def _unless_turning(velocity_m_s: np.ndarray, waist_m_s: np.ndarray) -> np.ndarray:
     """(P, 3) the smoothed velocities, zero for people whose waist's filtered velocity (P, 3) points more than
     _TURNING_DEG away from it: they are turning, and where they walked no longer tells where they face."""
     out = np.empty(velocity_m_s.shape)
     _zero_if_turning(velocity_m_s, waist_m_s, out)
     return out
-
-
-_TURNING_COS = math.cos(math.radians(_TURNING_DEG))
 
 
 @Kernel
