@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -137,7 +138,7 @@ def evaluate(
     for name in strategies:
         if first is None:
             run = first = _run(scenario, scenario.rig.make_strategy(name), name, progress)
-            cells = _CellViews(scenario, first)
+            cells = _CellViews(scenario, first, truth)
         else:
             run = _replay(scenario, scenario.rig.make_strategy(name), first)
         traces.append(_trace(name, run.outputs, truth, cells))
@@ -239,17 +240,35 @@ class _Truth:
         return views, distance
 
 
-class _CellViews:
-    """The cell frames of a run as a node holds them: at a given instant, the latest valid frame of each cell
-    that shows someone, in world coordinates."""
+@dataclass(frozen=True)
+class _Pairing:
+    """The cell frames a node holds at an instant, paired with the truth at the newest one's time (NaN where
+    there is none): for each true person some tracker reported, the user nearest them of all the frames, as
+    (mean joint error m, frame, user)."""
 
-    def __init__(self, scenario: Scenario, run: _Run) -> None:
+    timestamp: float
+    nearest: dict[int, tuple[float, Frame, int]]
+
+
+class _CellViews:
+    """The cell frames of a run as a node holds them (at an instant, the latest valid frame of each cell that
+    shows someone, in world coordinates), paired with the truth once per instant for every trace."""
+
+    def __init__(self, scenario: Scenario, run: _Run, truth: _Truth) -> None:
         self._world_from = scenario.rig.world_from_cell()
         self._valid_s = node_module.VALID_PERIODS / scenario.rig.rate_hz
         self._arrivals = run.arrivals
+        self._truth = truth
+        self._paired: dict[float, _Pairing] = {}
 
-    def at(self, instants: Sequence[float]) -> Iterator[list[Frame]]:
-        """Per instant (Unix seconds, in increasing order), the frames then."""
+    def paired(self, instants: Sequence[float]) -> list[_Pairing]:
+        """Per instant (Unix seconds, in increasing order), the pairing then."""
+        new = [instant for instant in instants if instant not in self._paired]
+        for instant, frames in zip(new, self._frames_at(new)):
+            self._paired[instant] = _pair(frames, self._truth)
+        return [self._paired[instant] for instant in instants]
+
+    def _frames_at(self, instants: Sequence[float]) -> Iterator[list[Frame]]:
         latest: dict[str, tuple[float, Frame]] = {}
         arrivals = iter(self._arrivals)
         pending = next(arrivals, None)
@@ -278,12 +297,8 @@ def _trace(name: str, outputs: list[tuple[float, Frame]], truth: _Truth, cells: 
         previous = np.where(ids[k] >= 0, ids[k], previous)
     views, nearest = truth.views(true_p)
     tracked = np.zeros((n_frames, n_people), dtype=bool)
-    for k, held in enumerate(cells.at(emitted)):
-        if held:  # paired as best-single pairs them: at the newest view's time, each user with its nearest
-            true_at = truth.at(max(f.timestamp for f in held))
-            for frame in held:
-                person, error = _nearest_people(frame, true_at)
-                tracked[k, person[error <= _MATCH_GATE_M]] = True
+    for k, pairing in enumerate(cells.paired(emitted)):
+        tracked[k, list(pairing.nearest)] = True
     times = np.array([f.timestamp for f in frames]) - EPOCH_S
     emitted_s = np.asarray(emitted) - EPOCH_S
     return EvalTrace(name, times, emitted_s, positions, confidence, ids, true_p, views, nearest, tracked)
@@ -308,7 +323,7 @@ def _match(truth_p: np.ndarray, frame: Frame, previous: np.ndarray) -> tuple[np.
 def _best_single(run: _Run, truth: _Truth, cells: _CellViews) -> EvalTrace:
     """The oracle baseline: at each output instant, per person, the single cell view nearest the truth."""
     instants = [emitted for emitted, _ in run.outputs]
-    chosen = [(emitted, _closest_views(views, truth)) for emitted, views in zip(instants, cells.at(instants))]
+    chosen = [(emitted, _closest_views(pairing)) for emitted, pairing in zip(instants, cells.paired(instants))]
     return _trace("best-single", _advancing(chosen), truth, cells)
 
 
@@ -324,23 +339,29 @@ def _nearest_people(frame: Frame, true_p: np.ndarray) -> tuple[np.ndarray, np.nd
     return person, error[np.arange(person.size), person]
 
 
-def _closest_views(views: list[Frame], truth: _Truth) -> Frame:
-    """One frame holding, for each true person, the view with the lowest mean joint error."""
-    if not views:
-        return Frame.empty("best-single", EPOCH_S, 0)
-    timestamp = max(f.timestamp for f in views)
+def _pair(frames: list[Frame], truth: _Truth) -> _Pairing:
+    if not frames:
+        return _Pairing(math.nan, {})
+    timestamp = max(f.timestamp for f in frames)
     true_p = truth.at(timestamp)
-    best: dict[int, tuple[float, Frame, int]] = {}
-    for frame in views:
+    nearest: dict[int, tuple[float, Frame, int]] = {}
+    for frame in frames:
         for user, (person, e) in enumerate(zip(*_nearest_people(frame, true_p))):
-            if e <= _MATCH_GATE_M and (person not in best or e < best[person][0]):
-                best[int(person)] = (float(e), frame, user)
-    if not best:
-        return Frame.empty("best-single", timestamp, 0)
-    people = sorted(best)
-    pick = [best[p] for p in people]
+            if e <= _MATCH_GATE_M and (person not in nearest or e < nearest[person][0]):
+                nearest[int(person)] = (float(e), frame, user)
+    return _Pairing(timestamp, nearest)
+
+
+def _closest_views(pairing: _Pairing) -> Frame:
+    """One frame holding, for each true person, the view with the lowest mean joint error."""
+    if math.isnan(pairing.timestamp):
+        return Frame.empty("best-single", EPOCH_S, 0)
+    if not pairing.nearest:
+        return Frame.empty("best-single", pairing.timestamp, 0)
+    people = sorted(pairing.nearest)
+    pick = [pairing.nearest[p] for p in people]
     return Frame(
-        cell="best-single", timestamp=timestamp, sequence=0,
+        cell="best-single", timestamp=pairing.timestamp, sequence=0,
         user_ids=np.array(people, dtype=np.int64),
         positions=np.stack([f.positions[u] for _, f, u in pick]),
         rotations=np.stack([f.rotations[u] for _, f, u in pick]),
